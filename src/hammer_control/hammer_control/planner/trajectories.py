@@ -1,0 +1,258 @@
+"""Ram reference trajectories: blow cycles and the paper's reference profiles.
+
+A trajectory is a list of knots (time from start s, position m, velocity m/s).  The
+controller interpolates between knots with cubic Hermite segments when velocities are
+given, so position and velocity are continuous at every knot by construction; the
+planner sizes each segment so the reference respects the speed and acceleration limits.
+No rclpy here.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import RequestRefused, require_range
+
+PAPER_PROFILES = ("step", "constant", "fast")
+PAPER_BASE_HEIGHT_M = 0.3
+PAPER_SAMPLE_PERIOD_S = 0.004
+MAX_BLOW_RATE_PER_MIN = 80.0  # the hand-operated hammer's rate the paper cites
+
+
+@dataclass(frozen=True)
+class Knot:
+    time_s: float
+    position_m: float
+    velocity_mps: float
+
+
+@dataclass(frozen=True)
+class RamTrajectory:
+    """Knots of one reference, times from its start, plus the phase each knot begins."""
+
+    knots: tuple[Knot, ...]
+    phases: tuple[str, ...]  # phase name of the segment that starts at each knot
+
+    @property
+    def duration_s(self) -> float:
+        return self.knots[-1].time_s
+
+    def arrays(self) -> tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...]]:
+        return (tuple(k.time_s for k in self.knots), tuple(k.position_m for k in self.knots),
+                tuple(k.velocity_mps for k in self.knots))
+
+    def phase_start_s(self, phase: str) -> float:
+        for knot, name in zip(self.knots, self.phases):
+            if name == phase:
+                return knot.time_s
+        raise KeyError(phase)
+
+    def sample(self, time_s: float) -> tuple[float, float]:
+        """Position and velocity at ``time_s`` (cubic Hermite, held past the ends)."""
+        knots = self.knots
+        if time_s <= knots[0].time_s:
+            return knots[0].position_m, knots[0].velocity_mps if time_s == knots[0].time_s else 0.0
+        if time_s >= knots[-1].time_s:
+            return knots[-1].position_m, 0.0
+        lo, hi = 0, len(knots) - 1
+        while hi - lo > 1:
+            mid = (lo + hi) // 2
+            if knots[mid].time_s <= time_s:
+                lo = mid
+            else:
+                hi = mid
+        return hermite(knots[lo], knots[hi], time_s)
+
+
+def hermite(a: Knot, b: Knot, time_s: float) -> tuple[float, float]:
+    """Cubic Hermite interpolation between two knots: position and velocity."""
+    span = b.time_s - a.time_s
+    s = (time_s - a.time_s) / span
+    h00 = 2 * s ** 3 - 3 * s ** 2 + 1
+    h10 = s ** 3 - 2 * s ** 2 + s
+    h01 = -2 * s ** 3 + 3 * s ** 2
+    h11 = s ** 3 - s ** 2
+    pos = h00 * a.position_m + h10 * span * a.velocity_mps + h01 * b.position_m + h11 * span * b.velocity_mps
+    d00 = (6 * s ** 2 - 6 * s) / span
+    d10 = 3 * s ** 2 - 4 * s + 1
+    d01 = (-6 * s ** 2 + 6 * s) / span
+    d11 = 3 * s ** 2 - 2 * s
+    vel = d00 * a.position_m + d10 * a.velocity_mps + d01 * b.position_m + d11 * b.velocity_mps
+    return pos, vel
+
+
+@dataclass(frozen=True)
+class CycleLimits:
+    """Kinematic limits of the reference outside the strike (the plant's capability)."""
+
+    max_speed_mps: float = 1.5  # lift and return
+    max_accel_mps2: float = 6.0
+    settle_s: float = 0.15  # hold at the lift height so the ram is at rest when the strike starts
+    strike_lead_speed_mps: float = 14.0  # faster than the ram can fall: the valve saturates open
+    strike_depth_m: float = 0.03  # how far below the workpiece top the strike reference ends
+    contact_dwell_s: float = 0.05  # stay on the workpiece before returning (impact detection)
+    impact_timeout_s: float = 0.25  # extra time after the predicted impact before a forced return
+
+    def validate(self) -> "CycleLimits":
+        require_range("cycle.max_speed_mps", self.max_speed_mps, 0.05, 5.0)
+        require_range("cycle.max_accel_mps2", self.max_accel_mps2, 0.1, 100.0)
+        require_range("cycle.settle_s", self.settle_s, 0.0, 5.0)
+        require_range("cycle.strike_lead_speed_mps", self.strike_lead_speed_mps, 0.1, 30.0)
+        require_range("cycle.strike_depth_m", self.strike_depth_m, 0.0, 0.2)
+        require_range("cycle.contact_dwell_s", self.contact_dwell_s, 0.0, 2.0)
+        require_range("cycle.impact_timeout_s", self.impact_timeout_s, 0.01, 5.0)
+        return self
+
+
+def move_duration_s(distance_m: float, limits: CycleLimits) -> float:
+    """Duration of a rest-to-rest cubic over ``distance_m`` within the speed and accel limits.
+
+    A rest-to-rest cubic peaks at 1.5 d/T in speed and 6 d/T^2 in acceleration.
+    """
+    d = abs(distance_m)
+    if d < 1e-9:
+        return 0.0
+    return max(1.5 * d / limits.max_speed_mps, math.sqrt(6.0 * d / limits.max_accel_mps2))
+
+
+def move(start_m: float, end_m: float, limits: CycleLimits) -> float:
+    return move_duration_s(end_m - start_m, limits)
+
+
+class _Builder:
+    def __init__(self, time_s: float, position_m: float) -> None:
+        self.knots = [Knot(time_s, position_m, 0.0)]
+        self.phases: list[str] = []
+
+    @property
+    def t(self) -> float:
+        return self.knots[-1].time_s
+
+    @property
+    def p(self) -> float:
+        return self.knots[-1].position_m
+
+    def to(self, phase: str, duration_s: float, position_m: float, velocity_mps: float = 0.0) -> None:
+        if duration_s <= 0.0:
+            return
+        self.phases.append(phase)
+        self.knots.append(Knot(self.t + duration_s, position_m, velocity_mps))
+
+    def build(self) -> RamTrajectory:
+        return RamTrajectory(tuple(self.knots), tuple(self.phases) + ("end",))
+
+
+@dataclass(frozen=True)
+class BlowCycle:
+    """One blow: the reference and the times (from its start) the planner watches."""
+
+    trajectory: RamTrajectory
+    strike_start_s: float
+    predicted_impact_s: float
+    return_start_s: float  # a strike with no impact detected returns at this time
+
+
+def strike_knots_speed(limits: CycleLimits, opening_fraction: float, impact_velocity_mps: float) -> float:
+    """Reference speed of the downstroke: a lead for a full opening, tracking otherwise."""
+    if opening_fraction >= 0.999:
+        return limits.strike_lead_speed_mps
+    return max(impact_velocity_mps, 0.05)
+
+
+def blow_cycle(start_height_m: float, lift_height_m: float, workpiece_height_m: float,
+               opening_fraction: float, impact_velocity_mps: float, fall_time_s: float,
+               limits: CycleLimits, return_height_m: float | None = None,
+               period_s: float | None = None) -> BlowCycle:
+    """Lift, settle, strike, dwell on the workpiece, return: one trajectory.
+
+    The strike reference ends ``strike_depth_m`` below the workpiece top, so the position
+    loop keeps the valve open until the ram lands.  With ``period_s`` the slack is spent
+    in the settle, so blows follow one another at the requested rate.
+    """
+    return_height = lift_height_m if return_height_m is None else return_height_m
+    target = max(workpiece_height_m - limits.strike_depth_m, 0.0)
+    b = _Builder(0.0, start_height_m)
+    b.to("lift", move(start_height_m, lift_height_m, limits), lift_height_m)
+    settle = limits.settle_s
+    if period_s is not None:
+        busy = cycle_busy_time_s(start_height_m, lift_height_m, workpiece_height_m,
+                                 fall_time_s, limits, return_height)
+        settle += max(period_s - busy, 0.0)
+    if b.t == 0.0 and settle <= 0.0:
+        settle = 1e-3  # the first knot must be the start; keep the strike a separate segment
+    b.to("settle", settle, lift_height_m)
+    strike_start = b.t
+    speed = strike_knots_speed(limits, opening_fraction, impact_velocity_mps)
+    drop = lift_height_m - target
+    if opening_fraction >= 0.999:
+        # A rest-to-rest cubic whose mean speed is the lead speed: far ahead of the ram.
+        b.to("strike", 1.5 * drop / speed, target)
+    else:
+        # Accelerate like the ram would, hold the impact speed through contact, stop below.
+        accel_m = min(0.5 * drop, speed * max(fall_time_s, 1e-3) * 0.5)
+        decel_m = min(0.5 * (drop - accel_m), max(limits.strike_depth_m, 1e-3))
+        cruise_m = drop - accel_m - decel_m
+        b.to("strike", 2.0 * accel_m / speed, lift_height_m - accel_m, -speed)
+        if cruise_m > 1e-6:
+            b.to("strike", cruise_m / speed, lift_height_m - accel_m - cruise_m, -speed)
+        b.to("strike", 2.0 * decel_m / speed, target)
+    predicted_impact = strike_start + fall_time_s
+    dwell_end = max(b.t, predicted_impact) + limits.contact_dwell_s
+    b.to("dwell", dwell_end - b.t, target)
+    return_deadline = predicted_impact + limits.impact_timeout_s
+    if return_deadline > b.t:
+        b.to("dwell", return_deadline - b.t, target)
+    return_start = b.t
+    b.to("return", move(target, return_height, limits), return_height)
+    return BlowCycle(b.build(), strike_start, predicted_impact, return_start)
+
+
+def cycle_busy_time_s(start_height_m: float, lift_height_m: float, workpiece_height_m: float,
+                      fall_time_s: float, limits: CycleLimits, return_height_m: float) -> float:
+    """Shortest blow cycle: lift, settle, fall, dwell, return from the workpiece."""
+    return (move(start_height_m, lift_height_m, limits) + limits.settle_s + fall_time_s
+            + limits.contact_dwell_s + move(workpiece_height_m, return_height_m, limits))
+
+
+def check_blow_rate(rate_per_min: float, busy_time_s: float) -> float:
+    """The period of a blow rate, or RequestRefused if the hammer cannot keep up."""
+    rate = require_range("blow_rate_per_min", rate_per_min, 1e-3, 1e6)
+    if rate > MAX_BLOW_RATE_PER_MIN:
+        raise RequestRefused("blow_rate_per_min", rate_per_min,
+                             f"above the hammer's {MAX_BLOW_RATE_PER_MIN:g} blows/min")
+    period = 60.0 / rate
+    if busy_time_s > period:
+        raise RequestRefused("blow_rate_per_min", rate_per_min,
+                             f"a blow cycle needs {busy_time_s:.2f} s here, so at most "
+                             f"{60.0 / busy_time_s:.1f} blows/min")
+    return period
+
+
+def return_trajectory(from_height_m: float, to_height_m: float, limits: CycleLimits) -> RamTrajectory:
+    """Rest-to-rest move to the return height (after an impact, or on stop)."""
+    b = _Builder(0.0, from_height_m)
+    duration = move(from_height_m, to_height_m, limits)
+    b.to("return", max(duration, 1e-3), to_height_m)
+    return b.build()
+
+
+def paper_profile(name: str, duration_s: float, sample_period_s: float = PAPER_SAMPLE_PERIOD_S
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The paper's reference profiles, sampled: (times_s, positions_m, velocities_mps).
+
+    ``step``: 0.3 m from t = 0; ``constant``: 0.06 sin(0.5 pi t) + 0.3 m (constant forging);
+    ``fast``: 0.08 sin(pi t) + 0.3 m (fast forging).
+    """
+    if name not in PAPER_PROFILES:
+        raise RequestRefused("profile", name, f"unknown; expected one of {list(PAPER_PROFILES)}")
+    duration = require_range("duration_s", duration_s, 1e-3, 3600.0)
+    period = require_range("sample_period_s", sample_period_s, 1e-4, 1.0)
+    times = np.arange(0.0, duration + 0.5 * period, period)
+    if name == "step":
+        return times, np.full_like(times, PAPER_BASE_HEIGHT_M), np.zeros_like(times)
+    amplitude, omega = (0.06, 0.5 * math.pi) if name == "constant" else (0.08, math.pi)
+    positions = amplitude * np.sin(omega * times) + PAPER_BASE_HEIGHT_M
+    velocities = amplitude * omega * np.cos(omega * times)
+    return times, positions, velocities

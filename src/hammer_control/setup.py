@@ -1,0 +1,26 @@
+from setuptools import find_packages, setup
+
+package_name = 'hammer_control'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='Forging cell maintainers',
+    maintainer_email='maintainers@forging-cell.invalid',
+    description='TC, PID and fuzzy-PID ram position control, blow-energy planner, and the cell bring-up.',
+    license='Apache-2.0',
+    entry_points={
+        'console_scripts': [
+            'controller = hammer_control.controller_node:main',
+            'planner = hammer_control.planner.planner_node:main',
+            'cell = hammer_control.cell.main:main'
+        ],
+    },
+)

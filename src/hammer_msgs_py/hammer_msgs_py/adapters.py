@@ -1,0 +1,406 @@
+"""Typed adapters: dataclass <-> ROS message for every message kind of the cell.
+
+``from_msg`` validates every field and raises :class:`ContractError` naming the field and
+the value; ``to_msg`` validates too, so a node cannot publish what it would refuse.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import ClassVar
+
+from sensor_msgs.msg import JointState, Joy
+from std_msgs.msg import Float64, Float64MultiArray
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+from . import labelled
+from .errors import ContractError
+from .names import (CONTROLLER_MODES, JOINT_RAM, JOINT_SERVO, RAM_HEIGHT_MAX_M,
+                    RAM_HEIGHT_MIN_M, REFERENCE_JOINTS, SERVO_STROKE_M,
+                    VALVE_CURRENT_MAX_MA, VALVE_CURRENT_MIN_MA)
+from .timeconv import s_to_duration, s_to_stamp, stamp_to_s
+
+INF = math.inf
+
+# Plausibility bounds (beyond them a value is a fault, not a measurement).
+ADC_VOLTAGE_RANGE_V = (-10.0, 10.0)  # bipolar A/D card input range
+RAM_POSITION_RANGE_M = (RAM_HEIGHT_MIN_M - 0.05, RAM_HEIGHT_MAX_M + 0.05)
+RAM_VELOCITY_LIMIT_MPS = 20.0
+SERVO_POSITION_RANGE_M = (-SERVO_STROKE_M - 0.005, SERVO_STROKE_M + 0.005)
+SERVO_VELOCITY_LIMIT_MPS = 5.0
+PRESSURE_RANGE_PA = (0.0, 60e6)
+BLOW_ENERGY_RANGE_J = (0.0, 100e3)
+MAX_TRAJECTORY_POINTS = 100_000
+
+
+def _finite(field: str, value: float) -> float:
+    value = float(value)
+    if not math.isfinite(value):
+        raise ContractError(field, value, "must be finite")
+    return value
+
+
+def _in_range(field: str, value: float, low: float, high: float) -> float:
+    value = _finite(field, value)
+    if value < low or value > high:
+        raise ContractError(field, value, f"outside [{low}, {high}]")
+    return value
+
+
+class _Labelled:
+    """Shared machinery of the labelled-array message kinds."""
+
+    LIMITS: ClassVar[dict[str, tuple[float, float]]]
+    _decoder: ClassVar[labelled.LabelledDecoder]
+
+    @classmethod
+    def labels(cls) -> tuple[str, ...]:
+        return tuple(cls.LIMITS)
+
+    def values(self) -> list[float]:
+        return [float(getattr(self, name)) for name in self.LIMITS]
+
+    def validate(self) -> None:
+        for name, (low, high) in self.LIMITS.items():
+            _in_range(f"{type(self).__name__}.{name}", getattr(self, name), low, high)
+
+    def to_msg(self) -> Float64MultiArray:
+        self.validate()
+        return labelled.encode(self.labels(), self.values())
+
+    @classmethod
+    def from_msg(cls, msg: Float64MultiArray):
+        values = cls._decoder.decode(msg)
+        return cls._from_values(values)
+
+    @classmethod
+    def _from_values(cls, values: list[float]):
+        return cls(*values)
+
+
+def _labelled(cls):
+    cls._decoder = labelled.LabelledDecoder(cls.__name__, cls.LIMITS)
+    return cls
+
+
+@_labelled
+@dataclass(frozen=True)
+class AdcFrame(_Labelled):
+    """One A/D frame on ``/hammer/adc``: the two displacement transducers, volts."""
+
+    sample_time_s: float
+    sequence: int
+    ram_position_v: float
+    servo_position_v: float
+
+    LIMITS: ClassVar = {
+        "sample_time_s": (0.0, INF),
+        "sequence": (0.0, 2.0 ** 53),
+        "ram_position_v": ADC_VOLTAGE_RANGE_V,
+        "servo_position_v": ADC_VOLTAGE_RANGE_V,
+    }
+
+    @classmethod
+    def _from_values(cls, values):
+        t, seq, ram, servo = values
+        if seq != int(seq):
+            raise ContractError("AdcFrame.sequence", seq, "must be a whole number")
+        return cls(t, int(seq), ram, servo)
+
+
+@_labelled
+@dataclass(frozen=True)
+class ControllerStatus(_Labelled):
+    """One controller sample on ``/hammer/controller/status``."""
+
+    sample_time_s: float
+    reference_m: float
+    measured_m: float
+    error_m: float
+    error_rate_mps: float
+    kp: float
+    ki: float
+    kd: float
+    servo_reference_m: float
+    servo_measured_m: float
+    output_ma: float
+    mode_index: int
+    armed: bool
+    estop_latched: bool
+
+    LIMITS: ClassVar = {
+        "sample_time_s": (0.0, INF),
+        "reference_m": RAM_POSITION_RANGE_M,
+        "measured_m": RAM_POSITION_RANGE_M,
+        "error_m": (-2.0, 2.0),
+        "error_rate_mps": (-1e3, 1e3),
+        "kp": (-1e9, 1e9),
+        "ki": (-1e9, 1e9),
+        "kd": (-1e9, 1e9),
+        "servo_reference_m": SERVO_POSITION_RANGE_M,
+        "servo_measured_m": SERVO_POSITION_RANGE_M,
+        "output_ma": (VALVE_CURRENT_MIN_MA, VALVE_CURRENT_MAX_MA),
+        "mode_index": (0, len(CONTROLLER_MODES) - 1),
+        "armed": (0, 1),
+        "estop_latched": (0, 1),
+    }
+
+    @property
+    def mode(self) -> str:
+        return CONTROLLER_MODES[self.mode_index]
+
+    @classmethod
+    def _from_values(cls, values):
+        *head, mode, armed, estop = values
+        for name, v in (("mode_index", mode), ("armed", armed), ("estop_latched", estop)):
+            if v != int(v):
+                raise ContractError(f"ControllerStatus.{name}", v, "must be a whole number")
+        return cls(*head, int(mode), bool(armed), bool(estop))
+
+
+@_labelled
+@dataclass(frozen=True)
+class BlowReport(_Labelled):
+    """One blow on ``/hammer/blows``: what was asked, what was delivered."""
+
+    blow_index: int
+    sample_time_s: float
+    requested_energy_j: float
+    delivered_energy_j: float
+    lift_height_m: float
+    impact_velocity_mps: float  # speed at impact, downward positive
+    workpiece_height_m: float
+
+    LIMITS: ClassVar = {
+        "blow_index": (0, 2.0 ** 31),
+        "sample_time_s": (0.0, INF),
+        "requested_energy_j": BLOW_ENERGY_RANGE_J,
+        "delivered_energy_j": BLOW_ENERGY_RANGE_J,
+        "lift_height_m": (0.0, RAM_HEIGHT_MAX_M + 0.05),
+        "impact_velocity_mps": (0.0, RAM_VELOCITY_LIMIT_MPS),
+        "workpiece_height_m": (0.0, RAM_HEIGHT_MAX_M),
+    }
+
+    @classmethod
+    def _from_values(cls, values):
+        index, *rest = values
+        if index != int(index):
+            raise ContractError("BlowReport.blow_index", index, "must be a whole number")
+        return cls(int(index), *rest)
+
+
+@_labelled
+@dataclass(frozen=True)
+class PlantPressures(_Labelled):
+    """Simulator ground truth beyond positions, on ``/hammer/plant/pressures`` (evaluation only)."""
+
+    sample_time_s: float
+    upper_chamber_pa: float
+    lower_chamber_pa: float
+    accumulator_pa: float
+    servo_chamber_pa: float
+    main_spool_m: float
+    workpiece_height_m: float
+    blow_count: int
+    last_impact_velocity_mps: float
+    last_blow_energy_j: float
+
+    LIMITS: ClassVar = {
+        "sample_time_s": (0.0, INF),
+        "upper_chamber_pa": PRESSURE_RANGE_PA,
+        "lower_chamber_pa": PRESSURE_RANGE_PA,
+        "accumulator_pa": PRESSURE_RANGE_PA,
+        "servo_chamber_pa": PRESSURE_RANGE_PA,
+        "main_spool_m": (-0.1, 0.1),
+        "workpiece_height_m": (0.0, RAM_HEIGHT_MAX_M),
+        "blow_count": (0, 2.0 ** 31),
+        "last_impact_velocity_mps": (0.0, RAM_VELOCITY_LIMIT_MPS),
+        "last_blow_energy_j": BLOW_ENERGY_RANGE_J,
+    }
+
+    @classmethod
+    def _from_values(cls, values):
+        *head, count, v, e = values
+        if count != int(count):
+            raise ContractError("PlantPressures.blow_count", count, "must be a whole number")
+        return cls(*head, int(count), v, e)
+
+
+@dataclass(frozen=True)
+class HammerState:
+    """Ram and servo position/velocity at one sample (``/hammer/state``, ``/hammer/plant/truth``)."""
+
+    sample_time_s: float
+    ram_position_m: float
+    ram_velocity_mps: float
+    servo_position_m: float
+    servo_velocity_mps: float
+
+    def validate(self) -> None:
+        _in_range("HammerState.sample_time_s", self.sample_time_s, 0.0, INF)
+        _in_range("HammerState.ram.position", self.ram_position_m, *RAM_POSITION_RANGE_M)
+        _in_range("HammerState.ram.velocity", self.ram_velocity_mps,
+                  -RAM_VELOCITY_LIMIT_MPS, RAM_VELOCITY_LIMIT_MPS)
+        _in_range("HammerState.servo.position", self.servo_position_m, *SERVO_POSITION_RANGE_M)
+        _in_range("HammerState.servo.velocity", self.servo_velocity_mps,
+                  -SERVO_VELOCITY_LIMIT_MPS, SERVO_VELOCITY_LIMIT_MPS)
+
+    def to_msg(self, msg: JointState | None = None) -> JointState:
+        self.validate()
+        if msg is None:
+            msg = JointState()
+            msg.name = [JOINT_RAM, JOINT_SERVO]
+        s_to_stamp(self.sample_time_s, msg.header.stamp)
+        msg.position = [self.ram_position_m, self.servo_position_m]
+        msg.velocity = [self.ram_velocity_mps, self.servo_velocity_mps]
+        return msg
+
+    @classmethod
+    def from_msg(cls, msg: JointState) -> "HammerState":
+        names = list(msg.name)
+        if len(names) != 2 or set(names) != {JOINT_RAM, JOINT_SERVO}:
+            raise ContractError("HammerState.name", names, f"expected joints {[JOINT_RAM, JOINT_SERVO]}")
+        if len(msg.position) != 2:
+            raise ContractError("HammerState.position", len(msg.position), "expected 2 values")
+        if len(msg.velocity) != 2:
+            raise ContractError("HammerState.velocity", len(msg.velocity), "expected 2 values")
+        if len(msg.effort) not in (0, 2):
+            raise ContractError("HammerState.effort", len(msg.effort), "expected 0 or 2 values")
+        ram = 0 if names[0] == JOINT_RAM else 1
+        servo = 1 - ram
+        state = cls(stamp_to_s(msg.header.stamp), float(msg.position[ram]),
+                    float(msg.velocity[ram]), float(msg.position[servo]),
+                    float(msg.velocity[servo]))
+        state.validate()
+        return state
+
+
+@dataclass(frozen=True)
+class ValveCommand:
+    """Servo-valve current on ``/hammer/servo_valve/command``, signed mA around null."""
+
+    current_ma: float
+
+    def to_msg(self) -> Float64:
+        return Float64(data=_in_range("ValveCommand.current_ma", self.current_ma,
+                                      VALVE_CURRENT_MIN_MA, VALVE_CURRENT_MAX_MA))
+
+    @classmethod
+    def from_msg(cls, msg: Float64) -> "ValveCommand":
+        return cls(_in_range("ValveCommand.current_ma", msg.data,
+                             VALVE_CURRENT_MIN_MA, VALVE_CURRENT_MAX_MA))
+
+
+@dataclass(frozen=True)
+class ReferenceTrajectory:
+    """A ram position reference (``/hammer/reference``), one joint ``ram``.
+
+    ``start_time_s`` is the header stamp; 0 means "start on receipt" (trajectory_msgs
+    convention).  ``times_s`` are strictly increasing offsets from the start.  No points
+    means "hold where you are".  Velocities are either given for every point or for none.
+    """
+
+    start_time_s: float
+    times_s: tuple[float, ...]
+    positions_m: tuple[float, ...]
+    velocities_mps: tuple[float, ...] | None = None
+
+    def validate(self) -> None:
+        _in_range("ReferenceTrajectory.header.stamp", self.start_time_s, 0.0, INF)
+        n = len(self.times_s)
+        if n > MAX_TRAJECTORY_POINTS:
+            raise ContractError("ReferenceTrajectory.points", n, f"more than {MAX_TRAJECTORY_POINTS} points")
+        if len(self.positions_m) != n:
+            raise ContractError("ReferenceTrajectory.positions", len(self.positions_m), f"expected {n} values")
+        if self.velocities_mps is not None and len(self.velocities_mps) != n:
+            raise ContractError("ReferenceTrajectory.velocities", len(self.velocities_mps), f"expected {n} values")
+        previous = -INF
+        for i, t in enumerate(self.times_s):
+            t = _in_range(f"ReferenceTrajectory.points[{i}].time_from_start", t, 0.0, INF)
+            if t <= previous:
+                raise ContractError(f"ReferenceTrajectory.points[{i}].time_from_start", t,
+                                    f"not after the previous point ({previous} s)")
+            previous = t
+        for i, p in enumerate(self.positions_m):
+            _in_range(f"ReferenceTrajectory.points[{i}].positions[0]", p, RAM_HEIGHT_MIN_M, RAM_HEIGHT_MAX_M)
+        if self.velocities_mps is not None:
+            for i, v in enumerate(self.velocities_mps):
+                _in_range(f"ReferenceTrajectory.points[{i}].velocities[0]", v,
+                          -RAM_VELOCITY_LIMIT_MPS, RAM_VELOCITY_LIMIT_MPS)
+
+    def to_msg(self) -> JointTrajectory:
+        self.validate()
+        msg = JointTrajectory()
+        msg.joint_names = list(REFERENCE_JOINTS)
+        s_to_stamp(self.start_time_s, msg.header.stamp)
+        points = []
+        for i, (t, p) in enumerate(zip(self.times_s, self.positions_m)):
+            point = JointTrajectoryPoint(positions=[float(p)], time_from_start=s_to_duration(t))
+            if self.velocities_mps is not None:
+                point.velocities = [float(self.velocities_mps[i])]
+            points.append(point)
+        msg.points = points
+        return msg
+
+    @classmethod
+    def from_msg(cls, msg: JointTrajectory) -> "ReferenceTrajectory":
+        if list(msg.joint_names) != list(REFERENCE_JOINTS):
+            raise ContractError("ReferenceTrajectory.joint_names", list(msg.joint_names),
+                                f"expected {list(REFERENCE_JOINTS)}")
+        times, positions, velocities = [], [], []
+        with_velocity = None
+        for i, point in enumerate(msg.points):
+            if len(point.positions) != 1:
+                raise ContractError(f"ReferenceTrajectory.points[{i}].positions", len(point.positions),
+                                    "expected 1 value")
+            has_v = len(point.velocities) > 0
+            if has_v and len(point.velocities) != 1:
+                raise ContractError(f"ReferenceTrajectory.points[{i}].velocities", len(point.velocities),
+                                    "expected 0 or 1 value")
+            if with_velocity is None:
+                with_velocity = has_v
+            elif has_v != with_velocity:
+                raise ContractError(f"ReferenceTrajectory.points[{i}].velocities", len(point.velocities),
+                                    "velocities must be given for every point or for none")
+            times.append(stamp_to_s(point.time_from_start))
+            positions.append(float(point.positions[0]))
+            if has_v:
+                velocities.append(float(point.velocities[0]))
+        traj = cls(stamp_to_s(msg.header.stamp), tuple(times), tuple(positions),
+                   tuple(velocities) if with_velocity else None)
+        traj.validate()
+        return traj
+
+
+@dataclass(frozen=True)
+class JoyInput:
+    """An operating-handle sample (``/joy``): axes in [-1, 1], buttons 0/1."""
+
+    sample_time_s: float
+    axes: tuple[float, ...]
+    buttons: tuple[int, ...]
+
+    def validate(self) -> None:
+        _in_range("Joy.header.stamp", self.sample_time_s, 0.0, INF)
+        for i, a in enumerate(self.axes):
+            _in_range(f"Joy.axes[{i}]", a, -1.0, 1.0)
+        for i, b in enumerate(self.buttons):
+            if b not in (0, 1):
+                raise ContractError(f"Joy.buttons[{i}]", b, "must be 0 or 1")
+
+    def to_msg(self) -> Joy:
+        self.validate()
+        msg = Joy(axes=[float(a) for a in self.axes], buttons=[int(b) for b in self.buttons])
+        s_to_stamp(self.sample_time_s, msg.header.stamp)
+        return msg
+
+    @classmethod
+    def from_msg(cls, msg: Joy) -> "JoyInput":
+        joy = cls(stamp_to_s(msg.header.stamp), tuple(float(a) for a in msg.axes),
+                  tuple(int(b) for b in msg.buttons))
+        joy.validate()
+        return joy
+
+
+def hammer_state_from_msg(msg: JointState) -> HammerState:
+    return HammerState.from_msg(msg)

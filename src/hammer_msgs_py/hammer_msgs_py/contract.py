@@ -1,0 +1,95 @@
+"""The contract as data: every topic and service with type, QoS, units and roles.
+
+``docs/INTERFACES.md`` is generated from this module (``python -m hammer_msgs_py.docgen``)
+and a test fails when the two disagree.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from .adapters import (AdcFrame, BlowReport, ControllerStatus, HammerState, JoyInput,
+                       PlantPressures, ReferenceTrajectory, ValveCommand)
+from .names import Services, Topics
+
+
+@dataclass(frozen=True)
+class TopicSpec:
+    name: str
+    type: str  # ROS interface name, pkg/msg/Type
+    qos: str  # key into qos.PROFILES
+    units: str
+    publishers: str
+    subscribers: str
+    adapter: type | None = None
+    cell_topic: bool = True  # recorded by default
+
+
+@dataclass(frozen=True)
+class ServiceSpec:
+    name: str
+    type: str
+    server: str
+    does: str
+
+
+TOPICS: tuple[TopicSpec, ...] = (
+    TopicSpec(Topics.ADC, "std_msgs/msg/Float64MultiArray", "sample",
+              "V per channel; sample_time_s in s", "plant_sim (or a real A/D driver)",
+              "sensor_driver, recorder", AdcFrame),
+    TopicSpec(Topics.STATE, "sensor_msgs/msg/JointState", "sample",
+              "position m, velocity m/s; stamp = sample time", "sensor_driver",
+              "controller, planner, manipulator, recorder", HammerState),
+    TopicSpec(Topics.REFERENCE, "trajectory_msgs/msg/JointTrajectory", "reference",
+              "ram position m, velocity m/s, time_from_start s", "planner, handle_teleop, manipulator",
+              "controller", ReferenceTrajectory),
+    TopicSpec(Topics.VALVE_COMMAND, "std_msgs/msg/Float64", "sample",
+              "signed mA around null, [-20, 20]", "controller", "plant_sim (or a real D/A driver)",
+              ValveCommand),
+    TopicSpec(Topics.CONTROLLER_STATUS, "std_msgs/msg/Float64MultiArray", "sample",
+              "per label (see below)", "controller", "recorder, HMI", ControllerStatus),
+    TopicSpec(Topics.BLOWS, "std_msgs/msg/Float64MultiArray", "event",
+              "per label (see below)", "planner", "manipulator, HMI, recorder", BlowReport),
+    TopicSpec(Topics.PLANT_TRUTH, "sensor_msgs/msg/JointState", "sample",
+              "position m, velocity m/s (simulator ground truth)", "plant_sim",
+              "evaluation only, never the controller", HammerState),
+    TopicSpec(Topics.PLANT_PRESSURES, "std_msgs/msg/Float64MultiArray", "sample",
+              "per label (see below)", "plant_sim", "evaluation only", PlantPressures),
+    TopicSpec(Topics.BLOW_REQUEST, "std_msgs/msg/Empty", "event",
+              "none (one message = one blow requested)", "handle_teleop", "planner"),
+    TopicSpec(Topics.JOY, "sensor_msgs/msg/Joy", "joy", "axes [-1, 1], buttons 0/1",
+              "a joystick or handle driver", "handle_teleop", JoyInput),
+    TopicSpec(Topics.DIAGNOSTICS, "diagnostic_msgs/msg/DiagnosticArray", "diagnostics",
+              "level OK/WARN/ERROR, counters", "every node", "HMI, recorder"),
+    TopicSpec(Topics.CLOCK, "rosgraph_msgs/msg/Clock", "clock", "s (simulation time)",
+              "plant_sim in simulation, play --clock", "every node with use_sim_time"),
+)
+
+SERVICES: tuple[ServiceSpec, ...] = (
+    ServiceSpec(Services.ARM, "std_srvs/srv/SetBool", "controller",
+                "arm (true) or disarm (false); disarmed, references are refused and the valve holds its safe state"),
+    ServiceSpec(Services.ESTOP, "std_srvs/srv/Trigger", "controller",
+                "latched emergency stop: valve to safe state until reset"),
+    ServiceSpec(Services.RESET, "std_srvs/srv/Trigger", "controller",
+                "clear the estop latch (bumpless); the controller stays disarmed until armed"),
+    ServiceSpec(Services.STRIKE, "std_srvs/srv/Trigger", "planner", "run the configured blow program"),
+    ServiceSpec(Services.STOP, "std_srvs/srv/Trigger", "planner", "stop after a safe return"),
+    ServiceSpec(Services.RECORDER_PAUSE, "std_srvs/srv/Trigger", "recorder", "pause recording"),
+    ServiceSpec(Services.RECORDER_RESUME, "std_srvs/srv/Trigger", "recorder", "resume recording"),
+    ServiceSpec(Services.PLAYER_PAUSE, "std_srvs/srv/Trigger", "player", "pause playback"),
+    ServiceSpec(Services.PLAYER_RESUME, "std_srvs/srv/Trigger", "player", "resume playback"),
+    ServiceSpec(Services.PLAYER_STEP, "std_srvs/srv/Trigger", "player", "publish the next message while paused"),
+)
+
+LABELLED_KINDS = (AdcFrame, ControllerStatus, BlowReport, PlantPressures)
+
+
+def cell_topics() -> tuple[str, ...]:
+    """Topics the recorder records by default."""
+    return tuple(t.name for t in TOPICS if t.cell_topic)
+
+
+def topic(name: str) -> TopicSpec:
+    for spec in TOPICS:
+        if spec.name == name:
+            return spec
+    raise KeyError(name)

@@ -1,0 +1,109 @@
+"""Generate docs/INTERFACES.md from the contract: ``python -m hammer_msgs_py.docgen [PATH]``.
+
+With ``--check`` it exits 1 when the file differs from what the code says.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import pkgutil
+import sys
+from pathlib import Path
+
+from . import contract, names, qos
+from .parameters import NODE_PARAMETERS
+
+HEADER = """# Interfaces of the forging cell
+
+Generated from `hammer_msgs_py` by `python -m hammer_msgs_py.docgen docs/INTERFACES.md`;
+do not edit by hand (a test fails when this file and the code disagree).
+
+Namespace `{ns}`. SI units everywhere; valve current in mA (the paper's 0-40 mA span read as
++-20 mA around null). Safe valve current: {safe} mA (drives the pilot spool to its return
+end, so the ram rises to and holds at the top stop).
+"""
+
+
+def load_parameter_modules() -> None:
+    """Import every ``params_*`` module of the package so its specs are registered."""
+    package = importlib.import_module("hammer_msgs_py")
+    for info in pkgutil.iter_modules(package.__path__):
+        if info.name.startswith("params_"):
+            importlib.import_module(f"hammer_msgs_py.{info.name}")
+
+
+def _fmt(v) -> str:
+    if v is None:
+        return ""
+    return f"`{v!r}`" if not isinstance(v, str) else f"`{v}`"
+
+
+def render() -> str:
+    load_parameter_modules()
+    out = [HEADER.format(ns=names.NAMESPACE, safe=names.SAFE_VALVE_CURRENT_MA)]
+    out.append("## Topics\n")
+    out.append("| topic | type | QoS | units | publishers | subscribers |")
+    out.append("|---|---|---|---|---|---|")
+    for t in contract.TOPICS:
+        out.append(f"| `{t.name}` | `{t.type}` | {t.qos}: {qos.describe(qos.PROFILES[t.qos])} "
+                   f"| {t.units} | {t.publishers} | {t.subscribers} |")
+    out.append("\n## Services\n")
+    out.append("| service | type | server | does |")
+    out.append("|---|---|---|---|")
+    for s in contract.SERVICES:
+        out.append(f"| `{s.name}` | `{s.type}` | {s.server} | {s.does} |")
+    out.append("\n## Labelled arrays\n")
+    out.append("Float64MultiArray messages carry their element names comma-joined in "
+               "`layout.dim[0].label` (size = stride = element count) and are decoded by name.\n")
+    for kind in contract.LABELLED_KINDS:
+        topics = ", ".join(f"`{t.name}`" for t in contract.TOPICS if t.adapter is kind)
+        out.append(f"### {kind.__name__} ({topics})\n")
+        out.append("| label | valid range |")
+        out.append("|---|---|")
+        for label, (low, high) in kind.LIMITS.items():
+            out.append(f"| `{label}` | [{low}, {high}] |")
+        out.append("")
+    out.append("## Joints\n")
+    out.append(f"- state (`{names.Topics.STATE}`, `{names.Topics.PLANT_TRUTH}`): "
+               f"{', '.join(f'`{j}`' for j in names.STATE_JOINTS)}, position and velocity, "
+               "stamp = sample time")
+    out.append(f"- reference (`{names.Topics.REFERENCE}`): "
+               f"{', '.join(f'`{j}`' for j in names.REFERENCE_JOINTS)}; strictly increasing "
+               "time_from_start; header stamp 0 = start on receipt; no points = hold\n")
+    out.append("## Parameters\n")
+    if not NODE_PARAMETERS:
+        out.append("(none registered)\n")
+    for node in sorted(NODE_PARAMETERS):
+        out.append(f"### {node}\n")
+        out.append("| parameter | default | unit | range / choices | read-only | description |")
+        out.append("|---|---|---|---|---|---|")
+        for p in NODE_PARAMETERS[node]:
+            rng = (", ".join(map(str, p.choices)) if p.choices else
+                   f"[{'' if p.min is None else p.min}, {'' if p.max is None else p.max}]"
+                   if (p.min is not None or p.max is not None) else "")
+            out.append(f"| `{p.name}` | {_fmt(p.default)} | {p.unit} | {rng} | "
+                       f"{'yes' if p.read_only else ''} | {p.description} |")
+        out.append("")
+    return "\n".join(out).rstrip() + "\n"
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="docgen", description=__doc__)
+    parser.add_argument("path", nargs="?", default="docs/INTERFACES.md")
+    parser.add_argument("--check", action="store_true", help="exit 1 if the file is out of date")
+    args = parser.parse_args(argv)
+    text = render()
+    path = Path(args.path)
+    if args.check:
+        current = path.read_text() if path.exists() else ""
+        if current != text:
+            print(f"{path} is out of date: run python -m hammer_msgs_py.docgen {path}", file=sys.stderr)
+            return 1
+        return 0
+    path.write_text(text)
+    print(f"wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

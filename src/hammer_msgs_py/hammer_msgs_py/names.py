@@ -1,0 +1,78 @@
+"""Names of the cell: namespace, topics, services, joints, nodes, and the valve's limits.
+
+This module is the single source of truth for every name on the graph; code elsewhere
+imports these constants instead of spelling a string.
+"""
+from __future__ import annotations
+
+NAMESPACE = "/hammer"
+
+# Joints of the hammer state and of reference trajectories.
+JOINT_RAM = "ram"  # striking-face height above the anvil face, m (velocity m/s, up positive)
+JOINT_SERVO = "servo"  # servo cylinder = pilot spool displacement, m (strike side positive)
+STATE_JOINTS = (JOINT_RAM, JOINT_SERVO)
+REFERENCE_JOINTS = (JOINT_RAM,)
+
+# Servo-valve current: the paper's 0-40 mA span read as +-20 mA around null.
+VALVE_CURRENT_MIN_MA = -20.0
+VALVE_CURRENT_MAX_MA = 20.0
+# The servo cylinder integrates valve flow, so 0 mA freezes the pilot spool where it is
+# (possibly open to strike).  A negative current drives the pilot to its return end: the
+# upper chamber goes to tank and the ram rises to, and holds at, the top stop.
+SAFE_VALVE_CURRENT_MA = -5.0
+
+# Geometry limits every node agrees on (m).
+RAM_HEIGHT_MIN_M = 0.0
+RAM_HEIGHT_MAX_M = 1.0
+SERVO_STROKE_M = 0.030
+
+# Sampling.
+DEFAULT_SAMPLE_RATE_HZ = 250.0
+SAMPLE_RATES_HZ = (250.0, 1000.0)
+
+# Controller modes, in the order their index appears in the status message.
+CONTROLLER_MODES = ("tc", "pid", "fuzzy_pid")
+
+
+class Topics:
+    """Topic names (absolute)."""
+
+    ADC = f"{NAMESPACE}/adc"
+    STATE = f"{NAMESPACE}/state"
+    REFERENCE = f"{NAMESPACE}/reference"
+    VALVE_COMMAND = f"{NAMESPACE}/servo_valve/command"
+    CONTROLLER_STATUS = f"{NAMESPACE}/controller/status"
+    BLOWS = f"{NAMESPACE}/blows"
+    PLANT_TRUTH = f"{NAMESPACE}/plant/truth"
+    PLANT_PRESSURES = f"{NAMESPACE}/plant/pressures"
+    BLOW_REQUEST = f"{NAMESPACE}/handle/blow_request"
+    JOY = "/joy"
+    DIAGNOSTICS = "/diagnostics"
+    CLOCK = "/clock"
+
+
+class Services:
+    """Service names (absolute)."""
+
+    ARM = f"{NAMESPACE}/controller/arm"
+    ESTOP = f"{NAMESPACE}/controller/estop"
+    RESET = f"{NAMESPACE}/controller/reset"
+    STRIKE = f"{NAMESPACE}/planner/strike"
+    STOP = f"{NAMESPACE}/planner/stop"
+    RECORDER_PAUSE = f"{NAMESPACE}/recorder/pause"
+    RECORDER_RESUME = f"{NAMESPACE}/recorder/resume"
+    PLAYER_PAUSE = f"{NAMESPACE}/player/pause"
+    PLAYER_RESUME = f"{NAMESPACE}/player/resume"
+    PLAYER_STEP = f"{NAMESPACE}/player/step"
+
+
+class Nodes:
+    """Node names (the default; remappable with --ros-args -r __node:=...)."""
+
+    PLANT_SIM = "plant_sim"
+    SENSOR_DRIVER = "sensor_driver"
+    CONTROLLER = "controller"
+    PLANNER = "planner"
+    HANDLE_TELEOP = "handle_teleop"
+    RECORDER = "recorder"
+    PLAYER = "player"

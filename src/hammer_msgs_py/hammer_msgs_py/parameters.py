@@ -1,0 +1,123 @@
+"""Parameter specifications and their declaration on a node.
+
+Each node's parameters are listed as :class:`ParamSpec` in a ``params_<node>.py`` module of
+this package and registered with :func:`register`, so the interface document and the
+nodes read one list.  :func:`declare` gives every parameter a descriptor (range, unit,
+read-only) and installs a validator that refuses a bad value with its reason.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Callable, Sequence
+
+from .errors import ContractError
+
+NODE_PARAMETERS: dict[str, tuple["ParamSpec", ...]] = {}
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    name: str
+    default: Any
+    description: str
+    unit: str = ""
+    min: float | None = None
+    max: float | None = None
+    choices: tuple[Any, ...] = ()
+    read_only: bool = False
+    # Extra check on the value; returns an error text or None.
+    check: Callable[[Any], str | None] | None = field(default=None, compare=False)
+
+    def validate(self, value: Any) -> Any:
+        """Return the value coerced to the spec's type, or raise ContractError with the reason."""
+        expected = type(self.default)
+        if expected is float and isinstance(value, int) and not isinstance(value, bool):
+            value = float(value)
+        if expected is list or expected is tuple:
+            if not isinstance(value, (list, tuple)):
+                raise ContractError(self.name, value, "expected a list")
+        elif not isinstance(value, expected) or (expected is not bool and isinstance(value, bool)):
+            raise ContractError(self.name, value, f"expected {expected.__name__}")
+        numbers = value if isinstance(value, (list, tuple)) else [value]
+        for v in numbers:
+            if isinstance(v, float) and not math.isfinite(v):
+                raise ContractError(self.name, value, "must be finite")
+            if isinstance(v, (int, float)) and not isinstance(v, bool):
+                if self.min is not None and v < self.min:
+                    raise ContractError(self.name, value, f"below minimum {self.min} {self.unit}".rstrip())
+                if self.max is not None and v > self.max:
+                    raise ContractError(self.name, value, f"above maximum {self.max} {self.unit}".rstrip())
+        if self.choices and value not in self.choices:
+            raise ContractError(self.name, value, f"expected one of {list(self.choices)}")
+        if self.check is not None:
+            problem = self.check(value)
+            if problem:
+                raise ContractError(self.name, value, problem)
+        return value
+
+
+def register(node_name: str, specs: Sequence[ParamSpec]) -> tuple[ParamSpec, ...]:
+    names = [s.name for s in specs]
+    if len(set(names)) != len(names):
+        raise ValueError(f"duplicate parameter names for {node_name}: {names}")
+    for spec in specs:
+        spec.validate(spec.default)
+    NODE_PARAMETERS[node_name] = tuple(specs)
+    return NODE_PARAMETERS[node_name]
+
+
+def declare(node, specs: Sequence[ParamSpec],
+            on_change: Callable[[dict[str, Any]], str | None] | None = None) -> dict[str, Any]:
+    """Declare ``specs`` on an rclpy node; return the validated values.
+
+    Values given at start-up (``-p``, ``--params-file``) are validated too: a bad one
+    raises ContractError, so the node refuses to start with a clear message.  Later
+    changes go through the validator; ``on_change`` receives the accepted new values and may
+    veto them by returning a reason.
+    """
+    from rcl_interfaces.msg import (FloatingPointRange, IntegerRange,
+                                    ParameterDescriptor, SetParametersResult)
+
+    by_name = {s.name: s for s in specs}
+    values: dict[str, Any] = {}
+    for spec in specs:
+        desc = ParameterDescriptor(
+            description=f"{spec.description} [{spec.unit}]" if spec.unit else spec.description,
+            read_only=spec.read_only)
+        if spec.choices:
+            desc.additional_constraints = f"one of {list(spec.choices)}"
+        # Ranges go in the descriptor for tools; the validator below enforces them, so a
+        # refusal always carries the contract's reason.
+        if isinstance(spec.default, float) and spec.min is not None and spec.max is not None:
+            desc.floating_point_range = [FloatingPointRange(from_value=float(spec.min), to_value=float(spec.max))]
+        elif isinstance(spec.default, int) and not isinstance(spec.default, bool) \
+                and spec.min is not None and spec.max is not None:
+            desc.integer_range = [IntegerRange(from_value=int(spec.min), to_value=int(spec.max), step=1)]
+        default = list(spec.default) if isinstance(spec.default, tuple) else spec.default
+        param = node.declare_parameter(spec.name, default, desc)
+        values[spec.name] = spec.validate(param.value)
+
+    counters = {"refused": 0}
+
+    def _validator(params):
+        accepted = {}
+        for p in params:
+            spec = by_name.get(p.name)
+            if spec is None:
+                continue
+            try:
+                accepted[p.name] = spec.validate(p.value)
+            except ContractError as err:
+                counters["refused"] += 1
+                return SetParametersResult(successful=False, reason=str(err))
+        if accepted and on_change is not None:
+            problem = on_change(accepted)
+            if problem:
+                counters["refused"] += 1
+                return SetParametersResult(successful=False, reason=problem)
+        return SetParametersResult(successful=True)
+
+    node.add_on_set_parameters_callback(_validator)
+    node.parameter_refusals = counters
+    return values

@@ -1,0 +1,108 @@
+"""How every node of the cell is started: --help, ROS arguments, executor, clean shutdown."""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from typing import Callable, Sequence
+
+ROS_ARGS_EPILOG = (
+    "ROS arguments follow --ros-args, e.g. --ros-args -p name:=value, "
+    "--params-file FILE, -r __node:=NAME, -p use_sim_time:=true.")
+
+# Executor kinds: "events" (rclpy.experimental.EventsExecutor) or "single"
+# (SingleThreadedExecutor).  EventsExecutor is several times faster in one process;
+# "single" is the default for a node in its own process (see docs/ARCHITECTURE.md).
+EXECUTOR_ENV = "HAMMER_EXECUTOR"
+
+
+def make_executor(context=None, kind: str | None = None):
+    """An executor of the requested kind on ``context``, falling back to single-threaded."""
+    import rclpy.executors
+
+    kind = kind or os.environ.get(EXECUTOR_ENV, "single")
+    if kind == "events":
+        try:
+            from rclpy.experimental import EventsExecutor
+            return EventsExecutor(context=context)
+        except (ImportError, AttributeError):
+            pass
+    elif kind != "single":
+        raise ValueError(f"unknown executor kind {kind!r}; expected 'events' or 'single'")
+    return rclpy.executors.SingleThreadedExecutor(context=context)
+
+
+def split_ros_args(argv: Sequence[str]) -> list[str]:
+    """The user arguments of ``argv`` (program name dropped, ROS arguments removed)."""
+    from rclpy.utilities import remove_ros_args
+
+    return remove_ros_args(list(argv))[1:]
+
+
+def parse_args(prog: str, description: str, argv: Sequence[str] | None,
+               add_arguments: Callable[[argparse.ArgumentParser], None] | None = None):
+    argv = list(sys.argv if argv is None else argv)
+    parser = argparse.ArgumentParser(prog=prog, description=description, epilog=ROS_ARGS_EPILOG)
+    if add_arguments is not None:
+        add_arguments(parser)
+    return parser.parse_args(split_ros_args(argv)), argv
+
+
+def run_node(make_node: Callable[[argparse.Namespace], object], *, prog: str, description: str,
+             argv: Sequence[str] | None = None,
+             add_arguments: Callable[[argparse.ArgumentParser], None] | None = None,
+             executor_kind: str | None = None) -> int:
+    """Parse arguments, start rclpy, spin the node until SIGINT/SIGTERM, shut down cleanly.
+
+    ``make_node(args)`` builds the node after rclpy is initialised.  A node may define
+    ``close()``; it is called on the way out whatever ended the spin.  Bad start-up
+    parameters (ContractError) end the process with exit code 2 and a one-line reason.
+    """
+    args, argv = parse_args(prog, description, argv, add_arguments)
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+
+    from .errors import ContractError
+
+    rclpy.init(args=argv)
+    node = None
+    code = 0
+    try:
+        try:
+            node = make_node(args)
+        except ContractError as err:
+            print(f"{prog}: refused parameter: {err}", file=sys.stderr)
+            return 2
+        executor = make_executor(kind=executor_kind)
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            close = getattr(node, "close", None)
+            if close is not None:
+                close()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+def attach_diagnostics(node, reports_fn: Callable[[], list], period_s: float = 1.0):
+    """Publish ``reports_fn()`` (DiagnosticReport list) on /diagnostics every ``period_s``.
+
+    Returns a function that publishes immediately, for a node that wants to report a change
+    of level at once.
+    """
+    from .diagnostics import to_array
+    from .names import Topics
+    from .qos import DIAGNOSTICS_QOS
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    pub = node.create_publisher(DiagnosticArray, Topics.DIAGNOSTICS, DIAGNOSTICS_QOS)
+
+    def publish_now():
+        pub.publish(to_array(node.get_clock().now().to_msg(), reports_fn()))
+
+    node.create_timer(period_s, publish_now)
+    return publish_now

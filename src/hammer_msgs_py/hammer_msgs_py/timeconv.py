@@ -1,0 +1,34 @@
+"""Conversions between ROS time stamps and seconds."""
+from __future__ import annotations
+
+import math
+
+from builtin_interfaces.msg import Duration, Time
+
+from .errors import ContractError
+
+
+def stamp_to_s(stamp: Time | Duration) -> float:
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def s_to_stamp(seconds: float, msg: Time | None = None) -> Time:
+    if not math.isfinite(seconds) or seconds < 0.0:
+        raise ContractError("stamp", seconds, "must be finite and >= 0 s")
+    msg = Time() if msg is None else msg
+    sec = int(seconds)
+    nanosec = int(round((seconds - sec) * 1e9))
+    if nanosec >= 1_000_000_000:
+        sec, nanosec = sec + 1, nanosec - 1_000_000_000
+    msg.sec, msg.nanosec = sec, nanosec
+    return msg
+
+
+def s_to_duration(seconds: float) -> Duration:
+    if not math.isfinite(seconds) or seconds < 0.0:
+        raise ContractError("time_from_start", seconds, "must be finite and >= 0 s")
+    sec = int(seconds)
+    nanosec = int(round((seconds - sec) * 1e9))
+    if nanosec >= 1_000_000_000:
+        sec, nanosec = sec + 1, nanosec - 1_000_000_000
+    return Duration(sec=sec, nanosec=nanosec)

@@ -1,0 +1,160 @@
+"""Reading rosbag2 bags with rosbags, every failure turned into a one-line BagError.
+
+Used by ``info`` and ``play``, and by anything that wants a bag's messages as a data
+source (``read_messages``).  No rclpy here.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterable, Iterator
+
+from .errors import BagError
+from .qos import QosSpec
+
+
+@dataclass(frozen=True)
+class TopicInfo:
+    name: str
+    msgtype: str
+    count: int
+    offered_qos: tuple[QosSpec, ...]
+    rihs01: str
+
+
+@dataclass(frozen=True)
+class BagInfo:
+    """A bag's summary, as ``ros2 bag info`` shows it."""
+
+    path: Path
+    storage: str
+    files: tuple[tuple[str, int], ...]       # (name, size in bytes)
+    start_ns: int
+    end_ns: int
+    message_count: int
+    compression: str
+    compression_mode: str
+    topics: tuple[TopicInfo, ...]
+    ros_distro: str
+
+    @property
+    def duration_ns(self) -> int:
+        return max(0, self.end_ns - self.start_ns) if self.message_count else 0
+
+    @property
+    def size_bytes(self) -> int:
+        return sum(size for _, size in self.files)
+
+
+def _one_line(exc: BaseException) -> str:
+    text = str(exc).strip() or type(exc).__name__
+    return " ".join(text.split())
+
+
+def check_bag_path(path: str | Path) -> Path:
+    """The bag directory (a storage file inside a bag stands for its directory)."""
+    path = Path(path)
+    if not path.exists():
+        raise BagError(f"bag {path} does not exist")
+    if path.is_file() and (path.parent / "metadata.yaml").exists():
+        path = path.parent
+    if not path.is_dir():
+        raise BagError(f"{path} is not a bag directory (a rosbag2 bag is a directory with metadata.yaml)")
+    if not (path / "metadata.yaml").is_file():
+        raise BagError(f"{path} is not a complete bag: metadata.yaml is missing")
+    return path
+
+
+class BagReader:
+    """An open bag: ``info``, ``connections`` and ``messages()``; use as a context manager."""
+
+    def __init__(self, path: str | Path) -> None:
+        from rosbags.rosbag2 import Reader
+        self.path = check_bag_path(path)
+        try:
+            self._reader = Reader(self.path)
+            self._reader.open()
+        except BagError:
+            raise
+        except Exception as exc:  # rosbags raises several types for damaged bags
+            raise BagError(f"cannot read bag {self.path}: {_one_line(exc)}") from None
+        try:
+            self.info = self._make_info()
+        except Exception as exc:
+            self.close()
+            raise BagError(f"cannot read bag {self.path}: {_one_line(exc)}") from None
+
+    def _make_info(self) -> BagInfo:
+        import yaml
+        reader = self._reader
+        meta = yaml.safe_load((self.path / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+        storage = str(meta["storage_identifier"])
+        paths = [self.path / Path(p).name for p in meta["relative_file_paths"]]
+        counts: dict[str, int] = {}
+        for conn in reader.connections:
+            counts[conn.topic] = counts.get(conn.topic, 0) + conn.msgcount
+        topics = []
+        for conn in reader.connections:
+            offered = tuple(QosSpec.from_rosbags(q) for q in conn.ext.offered_qos_profiles)
+            topics.append(TopicInfo(conn.topic, conn.msgtype, conn.msgcount, offered, conn.digest))
+        files = tuple((p.name, p.stat().st_size) for p in paths)
+        count = reader.message_count
+        return BagInfo(
+            path=self.path, storage=storage, files=files,
+            start_ns=reader.start_time if count else 0,
+            end_ns=(reader.end_time - 1) if count else 0,
+            message_count=count,
+            compression=meta_value(reader.compression_format),
+            compression_mode=meta_value(reader.compression_mode),
+            topics=tuple(topics), ros_distro=meta_value(reader.ros_distro))
+
+    @property
+    def connections(self):
+        return self._reader.connections
+
+    def messages(self, topics: Iterable[str] | None = None,
+                 start_ns: int | None = None) -> Iterator[tuple[str, str, int, bytes]]:
+        """``(topic, msgtype, timestamp_ns, cdr bytes)`` in bag order."""
+        wanted = None if topics is None else set(topics)
+        conns = [c for c in self._reader.connections if wanted is None or c.topic in wanted]
+        if not conns:
+            return
+        try:
+            for conn, timestamp, data in self._reader.messages(conns, start=start_ns):
+                yield conn.topic, conn.msgtype, timestamp, bytes(data)
+        except BagError:
+            raise
+        except Exception as exc:
+            raise BagError(f"bag {self.path} is damaged: {_one_line(exc)}") from None
+
+    def verify(self) -> dict[str, int]:
+        """Read every message; the per-topic counts found (BagError if damaged)."""
+        found: dict[str, int] = {t.name: 0 for t in self.info.topics}
+        for topic, _, _, _ in self.messages():
+            found[topic] += 1
+        return found
+
+    def close(self) -> None:
+        reader, self._reader = getattr(self, "_reader", None), None
+        if reader is not None:
+            try:
+                reader.close()
+            except Exception:
+                pass
+
+    def __enter__(self) -> "BagReader":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def meta_value(value) -> str:
+    return "" if value in (None, "none") else str(value)
+
+
+def read_messages(path: str | Path, topics: Iterable[str] | None = None
+                  ) -> Iterator[tuple[str, str, int, bytes]]:
+    """Every ``(topic, msgtype, timestamp_ns, cdr bytes)`` of a bag, in order."""
+    with BagReader(path) as reader:
+        yield from reader.messages(topics)

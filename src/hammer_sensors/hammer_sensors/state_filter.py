@@ -1,0 +1,267 @@
+"""Position/velocity estimation of one transducer channel (pure, no ROS).
+
+A constant-acceleration Kalman filter (state: position, velocity, acceleration; white-jerk
+process noise) with three additions for a forging hammer, where the ram really moves at up
+to 9 m/s, stops within milliseconds on the workpiece, and the transducer reading is hit
+by spikes and vibration bursts right then:
+
+* **Physical gate.**  A reading is accepted when its innovation is within what the ram can
+  physically do in one sample: along the predicted motion, at most the drive
+  acceleration's reach plus ``gate_sigma`` innovation standard deviations; against the
+  motion, additionally the whole predicted travel of the sample (the ram may stop dead on
+  the workpiece) plus a rebound fraction.  A real impact therefore passes, a spike of the
+  same size in the direction of motion, or any spike while the ram is slow, does not.
+* **Manoeuvre adaptation.**  An accepted innovation larger than ``maneuver_nis`` (normalised
+  innovation squared) inflates the predicted covariance by NIS / maneuver_nis (capped), so
+  the filter follows an impact within a sample or two instead of overshooting through the
+  workpiece.
+* **Re-acquisition.**  Rejected readings are kept; when the last ``reacquire_samples`` of
+  them are mutually consistent (first and second differences within the speed and
+  acceleration limits plus noise), the signal really moved and the filter restarts on them.
+  No accepted reading for longer than ``max_coast_s`` marks the channel as lost: the
+  estimate is then a prediction, not a measurement, and must not be used.
+
+Per-sample work is a few dozen float operations on Python scalars: no NumPy, since array
+overhead dominates at this size.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+# Step outcomes.
+INITIALISED = "initialised"
+ACCEPTED = "accepted"
+MANEUVER = "maneuver"
+REJECTED = "rejected"
+COASTED = "coasted"  # no usable reading this sample (e.g. out of calibrated range)
+REACQUIRED = "reacquired"
+RESTARTED = "restarted"  # gap in the samples too long to predict across
+
+_SQRT2 = math.sqrt(2.0)
+_SQRT6 = math.sqrt(6.0)
+
+
+class FilterConfigError(ValueError):
+    """A filter setting is unusable; the message names the setting."""
+
+
+@dataclass(frozen=True)
+class FilterConfig:
+    """Tuning of one channel's filter (SI units)."""
+
+    measurement_noise_m: float  # 1-sigma noise of a good reading (incl. quantisation)
+    jerk_density_m2ps5: float  # white-jerk spectral density of the process noise
+    max_speed_mps: float  # fastest plausible motion of the channel
+    max_accel_mps2: float  # largest plausible drive acceleration (not impact deceleration)
+    gate_sigma: float = 4.0
+    rebound_fraction: float = 0.5  # share of the speed a stop may reverse in one sample
+    maneuver_nis: float = 16.0
+    max_inflation: float = 1.0e4
+    max_coast_s: float = 0.06
+    reacquire_samples: int = 3
+    max_gap_s: float = 0.05
+
+    def __post_init__(self) -> None:
+        positive = ("measurement_noise_m", "jerk_density_m2ps5", "max_speed_mps",
+                    "max_accel_mps2", "gate_sigma", "maneuver_nis", "max_inflation", "max_coast_s", "max_gap_s")
+        for name in positive:
+            value = getattr(self, name)
+            if not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0.0:
+                raise FilterConfigError(f"{name}={value!r}: must be finite and > 0")
+        if not (math.isfinite(self.rebound_fraction) and 0.0 <= self.rebound_fraction <= 2.0):
+            raise FilterConfigError(f"rebound_fraction={self.rebound_fraction!r}: must be in [0, 2]")
+        if self.max_inflation < 1.0:
+            raise FilterConfigError(f"max_inflation={self.max_inflation!r}: must be >= 1")
+        for name, low in (("reacquire_samples", 2),):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < low:
+                raise FilterConfigError(f"{name}={value!r}: must be an integer >= {low}")
+
+
+@dataclass
+class FilterOutput:
+    """What one step produced; ``lost`` means the estimate no longer follows a reading."""
+
+    position_m: float
+    velocity_mps: float
+    outcome: str
+    consecutive_rejects: int
+    lost: bool
+
+
+class ChannelFilter:
+    """Gated constant-acceleration Kalman filter of one channel."""
+
+    def __init__(self, config: FilterConfig) -> None:
+        self.config = config
+        self._r = config.measurement_noise_m ** 2
+        self.reset()
+
+    def reset(self) -> None:
+        self.initialised = False
+        self.time_s = 0.0
+        self.p = self.v = self.a = 0.0
+        # Covariance, symmetric: [[paa, pab, pac], [pab, pbb, pbc], [pac, pbc, pcc]].
+        self.paa = self.pab = self.pac = self.pbb = self.pbc = self.pcc = 0.0
+        self.consecutive_rejects = 0
+        self.last_accepted_s = 0.0
+        self.anchor_m = 0.0  # posterior position at the last accepted reading
+        self._rejected: list[tuple[float, float]] = []
+
+    # -- helpers -------------------------------------------------------------------------
+    def _start(self, time_s: float, z: float, v: float, velocity_var: float | None) -> None:
+        cfg = self.config
+        self.time_s, self.p, self.v, self.a = time_s, z, v, 0.0
+        self.paa, self.pab, self.pac, self.pbc = self._r, 0.0, 0.0, 0.0
+        self.pbb = cfg.max_speed_mps ** 2 if velocity_var is None else velocity_var
+        self.pcc = cfg.max_accel_mps2 ** 2
+        self.initialised = True
+        self.consecutive_rejects = 0
+        self.last_accepted_s = time_s
+        self.anchor_m = z
+        self._rejected.clear()
+
+    def _output(self, outcome: str) -> FilterOutput:
+        return FilterOutput(self.p, self.v, outcome, self.consecutive_rejects, self.lost)
+
+    @property
+    def lost(self) -> bool:
+        return (not self.initialised
+                or self.time_s - self.last_accepted_s > self.config.max_coast_s)
+
+    def _predict(self, dt: float) -> None:
+        h = 0.5 * dt * dt
+        p, v, a = self.p, self.v, self.a
+        self.p = p + dt * v + h * a
+        self.v = v + dt * a
+        paa, pab, pac, pbb, pbc, pcc = self.paa, self.pab, self.pac, self.pbb, self.pbc, self.pcc
+        # F P, rows 0 and 1 (row 2 is unchanged).
+        f00 = paa + dt * pab + h * pac
+        f01 = pab + dt * pbb + h * pbc
+        f02 = pac + dt * pbc + h * pcc
+        f11 = pbb + dt * pbc
+        f12 = pbc + dt * pcc
+        # White-jerk process noise.
+        q = self.config.jerk_density_m2ps5
+        dt2 = dt * dt
+        dt3 = dt2 * dt
+        self.paa = f00 + dt * f01 + h * f02 + q * dt3 * dt2 / 20.0
+        self.pab = f01 + dt * f02 + q * dt2 * dt2 / 8.0
+        self.pac = f02 + q * dt3 / 6.0
+        self.pbb = f11 + dt * f12 + q * dt3 / 3.0
+        self.pbc = f12 + q * dt2 / 2.0
+        self.pcc = pcc + q * dt
+
+    def _update(self, y: float, inflation: float) -> None:
+        if inflation != 1.0:
+            self.paa *= inflation
+            self.pab *= inflation
+            self.pac *= inflation
+            self.pbb *= inflation
+            self.pbc *= inflation
+            self.pcc *= inflation
+        paa, pab, pac = self.paa, self.pab, self.pac
+        s = paa + self._r
+        ka, kb, kc = paa / s, pab / s, pac / s
+        self.p += ka * y
+        self.v += kb * y
+        self.a += kc * y
+        self.paa = paa - ka * paa
+        self.pab = pab - ka * pab
+        self.pac = pac - ka * pac
+        self.pbb -= kb * pab
+        self.pbc -= kb * pac
+        self.pcc -= kc * pac
+
+    def _consistent(self) -> bool:
+        """Do the last rejected readings describe a physically possible motion?"""
+        cfg = self.config
+        n = cfg.reacquire_samples
+        pts = self._rejected[-n:]
+        sigma = cfg.measurement_noise_m
+        for i in range(1, n):
+            dt = pts[i][0] - pts[i - 1][0]
+            if abs(pts[i][1] - pts[i - 1][1]) > cfg.max_speed_mps * dt + cfg.gate_sigma * _SQRT2 * sigma:
+                return False
+        for i in range(2, n):
+            dt = 0.5 * (pts[i][0] - pts[i - 2][0])
+            second = pts[i][1] - 2.0 * pts[i - 1][1] + pts[i - 2][1]
+            if abs(second) > cfg.max_accel_mps2 * dt * dt + cfg.gate_sigma * _SQRT6 * sigma:
+                return False
+        return True
+
+    def _restart_on_fit(self, time_s: float) -> None:
+        """Restart on a least-squares line through the buffered readings."""
+        pts = self._rejected
+        n = len(pts)
+        t_mean = sum(t for t, _ in pts) / n
+        z_mean = sum(z for _, z in pts) / n
+        sxx = sum((t - t_mean) ** 2 for t, _ in pts)
+        slope = sum((t - t_mean) * (z - z_mean) for t, z in pts) / sxx
+        self._start(time_s, z_mean + slope * (time_s - t_mean), slope, self._r / sxx)
+
+    # -- public steps --------------------------------------------------------------------
+    def step(self, time_s: float, z_m: float) -> FilterOutput:
+        """Advance to ``time_s`` (strictly after the previous step) with reading ``z_m``."""
+        if not self.initialised:
+            self._start(time_s, z_m, 0.0, None)
+            return self._output(INITIALISED)
+        dt = time_s - self.time_s
+        if dt > self.config.max_gap_s:
+            self._start(time_s, z_m, 0.0, None)
+            return self._output(RESTARTED)
+        lost_before = self.lost
+        if not lost_before:
+            self._predict(dt)
+        self.time_s = time_s
+        cfg = self.config
+        y = z_m - self.p
+        s = self.paa + self._r
+        base = cfg.gate_sigma * math.sqrt(s) + 0.5 * cfg.max_accel_mps2 * dt * dt
+        # The ram may have stopped anywhere between the last accepted position and the
+        # prediction (an impact while coasting through a spike burst), and rebounded.
+        stop = abs(self.p - self.anchor_m) * (1.0 + cfg.rebound_fraction)
+        if self.v >= 0.0:
+            low, high = -(base + stop), base
+        else:
+            low, high = -base, base + stop
+        if not lost_before and low <= y <= high:
+            nis = y * y / s
+            if nis > cfg.maneuver_nis:
+                self._update(y, min(nis / cfg.maneuver_nis, cfg.max_inflation))
+                outcome = MANEUVER
+            else:
+                self._update(y, 1.0)
+                outcome = ACCEPTED
+            self.consecutive_rejects = 0
+            self.last_accepted_s = time_s
+            self.anchor_m = self.p
+            self._rejected.clear()
+            return self._output(outcome)
+        self.consecutive_rejects += 1
+        self._rejected.append((time_s, z_m))
+        if len(self._rejected) > cfg.reacquire_samples:
+            del self._rejected[0]
+        if len(self._rejected) == cfg.reacquire_samples and self._consistent():
+            self._restart_on_fit(time_s)
+            return self._output(REACQUIRED)
+        return self._output(REJECTED)
+
+    def coast(self, time_s: float) -> FilterOutput:
+        """Advance to ``time_s`` without a usable reading (counts as a rejection)."""
+        if not self.initialised:
+            self.consecutive_rejects += 1
+            self.time_s = time_s
+            return FilterOutput(math.nan, math.nan, COASTED, self.consecutive_rejects, True)
+        dt = time_s - self.time_s
+        if dt > self.config.max_gap_s:
+            # Too long to predict: forget the estimate, restart on the next good reading.
+            self.reset()
+            return self.coast(time_s)
+        if not self.lost:
+            self._predict(dt)
+        self.time_s = time_s
+        self.consecutive_rejects += 1
+        self._rejected.clear()
+        return self._output(COASTED)

@@ -1,0 +1,117 @@
+"""A synthetic blow and its transducer signal, for filter tests and benchmarks (no ROS).
+
+The ram is held at ``lift_m``, strikes downward with a drive acceleration that ramps in
+over ``ramp_s`` (the valve opening), hits the workpiece top at ``workpiece_m`` at about
+9 m/s, stops within ``stop_s`` while it upsets the workpiece by ``upset_m``, rests, then
+returns upward at ``return_mps``.  The transducer adds a first-order lag, white noise, an
+impact vibration burst (decaying sine), random spikes after the impact, and A/D
+quantisation.  Everything is seeded and deterministic.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class BlowProfile:
+    lift_m: float = 0.80
+    workpiece_m: float = 0.20
+    hold_s: float = 0.10
+    drive_accel_mps2: float = 70.0
+    ramp_s: float = 0.02
+    stop_s: float = 0.002
+    upset_m: float = 0.004
+    rest_s: float = 0.15
+    return_mps: float = 1.5
+    duration_s: float = 0.9
+
+
+@dataclass(frozen=True)
+class TransducerNoise:
+    gain_v_per_m: float = 10.0
+    offset_v: float = 0.0
+    noise_v: float = 0.002
+    lsb_v: float = 20.0 / 4096.0  # 12-bit card on +-10 V
+    lag_s: float = 0.001
+    vibration_v: float = 0.05
+    vibration_hz: float = 180.0
+    vibration_decay_s: float = 0.03
+    spike_probability: float = 0.3  # per sample, within the spike window
+    spike_window_s: float = 0.08
+    spike_min_v: float = 0.3
+    spike_max_v: float = 3.0
+
+
+def blow_truth(profile: BlowProfile, fine_dt_s: float = 1.0e-5):
+    """Ground truth on a fine grid: (time_s, position_m, velocity_mps, impact_time_s)."""
+    n = int(round(profile.duration_s / fine_dt_s)) + 1
+    t = np.arange(n) * fine_dt_s
+    pos = np.empty(n)
+    vel = np.empty(n)
+    p, v = profile.lift_m, 0.0
+    phase = "hold"
+    impact_time = None
+    stop_decel = None
+    rest_until = None
+    for i, ti in enumerate(t):
+        if phase == "hold" and ti >= profile.hold_s:
+            phase = "strike"
+        if phase == "strike":
+            ramp = min(1.0, (ti - profile.hold_s) / profile.ramp_s)
+            a = -profile.drive_accel_mps2 * ramp
+            v += a * fine_dt_s
+            p += v * fine_dt_s
+            if p <= profile.workpiece_m:
+                phase, impact_time = "impact", ti
+                stop_decel = -v / profile.stop_s
+        elif phase == "impact":
+            v = min(0.0, v + stop_decel * fine_dt_s)
+            p += v * fine_dt_s
+            if v >= 0.0:
+                phase, rest_until = "rest", ti + profile.rest_s
+        elif phase == "rest":
+            v = 0.0
+            if ti >= rest_until:
+                phase = "return"
+        elif phase == "return":
+            v = profile.return_mps if p < profile.lift_m else 0.0
+            p = min(profile.lift_m, p + v * fine_dt_s)
+        pos[i], vel[i] = p, v
+    return t, pos, vel, impact_time
+
+
+def synthetic_blow(sample_rate_hz: float = 250.0, seed: int = 1,
+                   profile: BlowProfile = BlowProfile(),
+                   noise: TransducerNoise = TransducerNoise(),
+                   fine_dt_s: float = 1.0e-5) -> dict:
+    """Sampled blow: times, truth, transducer volts and the spike mask, as NumPy arrays."""
+    rng = np.random.default_rng(seed)
+    t_f, pos_f, vel_f, t_impact = blow_truth(profile, fine_dt_s)
+    # First-order transducer lag on the fine grid (exact discretisation).
+    alpha = 1.0 - np.exp(-fine_dt_s / noise.lag_s) if noise.lag_s > 0 else 1.0
+    lagged = np.empty_like(pos_f)
+    acc = pos_f[0]
+    for i, x in enumerate(pos_f):
+        acc += alpha * (x - acc)
+        lagged[i] = acc
+    period = 1.0 / sample_rate_hz
+    t = np.arange(0.0, profile.duration_s, period)
+    idx = np.minimum(np.round(t / fine_dt_s).astype(int), len(t_f) - 1)
+    truth_pos, truth_vel, measured = pos_f[idx], vel_f[idx], lagged[idx]
+    volts = noise.gain_v_per_m * measured + noise.offset_v
+    volts = volts + rng.normal(0.0, noise.noise_v, len(t))
+    after = np.clip(t - t_impact, 0.0, None)
+    burst = (t >= t_impact)
+    volts = volts + burst * noise.vibration_v * np.exp(-after / noise.vibration_decay_s) \
+        * np.sin(2.0 * np.pi * noise.vibration_hz * after)
+    window = burst & (after <= noise.spike_window_s)
+    spikes = window & (rng.random(len(t)) < noise.spike_probability)
+    amplitude = rng.uniform(noise.spike_min_v, noise.spike_max_v, len(t)) \
+        * rng.choice([-1.0, 1.0], len(t))
+    volts = volts + spikes * amplitude
+    volts = np.clip(np.round(volts / noise.lsb_v) * noise.lsb_v, -10.0, 10.0)
+    return {"time_s": t, "truth_position_m": truth_pos, "truth_velocity_mps": truth_vel,
+            "volts": volts, "spike": spikes, "impact_time_s": float(t_impact),
+            "gain_v_per_m": noise.gain_v_per_m, "offset_v": noise.offset_v}

@@ -1,0 +1,93 @@
+"""Fixtures shared by every test: a private DDS domain per test run, and per-test rclpy contexts.
+
+The domain is claimed with an exclusive lock on a file in the temp directory, so two test
+runs on one machine (two ``make test`` at once) never share a domain and never see each
+other's nodes.  Child processes inherit it through the environment.
+"""
+from __future__ import annotations
+
+import fcntl
+import os
+import tempfile
+import time
+
+import pytest
+
+DOMAIN_RANGE = range(10, 100)
+_domain_lock = None
+
+
+def _claim_domain() -> int:
+    global _domain_lock
+    for domain in DOMAIN_RANGE:
+        path = os.path.join(tempfile.gettempdir(), f"hammer_ros_domain_{domain}.lock")
+        handle = open(path, "w")
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            handle.close()
+            continue
+        _domain_lock = handle  # held until the process exits
+        return domain
+    raise RuntimeError(f"no free ROS domain in {DOMAIN_RANGE}")
+
+
+def pytest_configure(config):
+    # xdist workers or nested runs inherit the parent's claim.
+    if "HAMMER_TEST_DOMAIN" not in os.environ:
+        os.environ["HAMMER_TEST_DOMAIN"] = str(_claim_domain())
+    os.environ["ROS_DOMAIN_ID"] = os.environ["HAMMER_TEST_DOMAIN"]
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    os.environ.setdefault("RCUTILS_LOGGING_BUFFERED_STREAM", "1")
+    os.environ.setdefault("MPLBACKEND", "Agg")
+
+
+@pytest.fixture
+def ros_context():
+    """A fresh rclpy Context on the run's private domain, shut down whatever the test does."""
+    import rclpy
+
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=int(os.environ["ROS_DOMAIN_ID"]))
+    try:
+        yield context
+    finally:
+        rclpy.try_shutdown(context=context)
+
+
+@pytest.fixture
+def executor(ros_context):
+    """EventsExecutor where it works, SingleThreadedExecutor otherwise; nodes destroyed after."""
+    from hammer_msgs_py.runtime import make_executor
+
+    kind = os.environ.get("HAMMER_TEST_EXECUTOR", "events")
+    ex = make_executor(ros_context, kind)
+    try:
+        yield ex
+    finally:
+        for node in list(ex.get_nodes()):
+            ex.remove_node(node)
+            close = getattr(node, "close", None)
+            try:
+                if close is not None:
+                    close()
+            finally:
+                node.destroy_node()
+        ex.shutdown()
+
+
+def spin_until(executor, predicate, timeout_s: float = 5.0, step_s: float = 0.01) -> bool:
+    """Spin ``executor`` until ``predicate()`` is true or ``timeout_s`` (wall) passes."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        executor.spin_once(timeout_sec=step_s)
+    return bool(predicate())
+
+
+def spin_for(executor, duration_s: float, step_s: float = 0.01) -> None:
+    """Spin ``executor`` for ``duration_s`` of wall time."""
+    deadline = time.monotonic() + duration_s
+    while time.monotonic() < deadline:
+        executor.spin_once(timeout_sec=step_s)

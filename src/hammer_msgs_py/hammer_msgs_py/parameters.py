@@ -76,8 +76,9 @@ def declare(node, specs: Sequence[ParamSpec],
     changes go through the validator; ``on_change`` receives the accepted new values and may
     veto them by returning a reason.
     """
-    from rcl_interfaces.msg import (FloatingPointRange, IntegerRange,
-                                    ParameterDescriptor, SetParametersResult)
+    from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+    from rclpy.exceptions import (InvalidParameterTypeException,
+                                  InvalidParameterValueException)
 
     by_name = {s.name: s for s in specs}
     values: dict[str, Any] = {}
@@ -85,17 +86,21 @@ def declare(node, specs: Sequence[ParamSpec],
         desc = ParameterDescriptor(
             description=f"{spec.description} [{spec.unit}]" if spec.unit else spec.description,
             read_only=spec.read_only)
+        # Ranges are stated as text, not as descriptor ranges: rclpy would enforce those
+        # before our validator runs, and then the refusal would be neither counted nor
+        # worded by the contract.
+        constraints = []
+        if spec.min is not None or spec.max is not None:
+            constraints.append(f"range [{spec.min}, {spec.max}] {spec.unit}".rstrip())
         if spec.choices:
-            desc.additional_constraints = f"one of {list(spec.choices)}"
-        # Ranges go in the descriptor for tools; the validator below enforces them, so a
-        # refusal always carries the contract's reason.
-        if isinstance(spec.default, float) and spec.min is not None and spec.max is not None:
-            desc.floating_point_range = [FloatingPointRange(from_value=float(spec.min), to_value=float(spec.max))]
-        elif isinstance(spec.default, int) and not isinstance(spec.default, bool) \
-                and spec.min is not None and spec.max is not None:
-            desc.integer_range = [IntegerRange(from_value=int(spec.min), to_value=int(spec.max), step=1)]
+            constraints.append(f"one of {list(spec.choices)}")
+        desc.additional_constraints = "; ".join(constraints)
         default = list(spec.default) if isinstance(spec.default, tuple) else spec.default
-        param = node.declare_parameter(spec.name, default, desc)
+        try:
+            param = node.declare_parameter(spec.name, default, desc)
+        except (InvalidParameterValueException, InvalidParameterTypeException) as err:
+            override = node._parameter_overrides.get(spec.name)  # what the user gave
+            raise ContractError(spec.name, getattr(override, "value", None), str(err)) from None
         values[spec.name] = spec.validate(param.value)
 
     counters = {"refused": 0}

@@ -11,16 +11,20 @@ ROS_ARGS_EPILOG = (
     "--params-file FILE, -r __node:=NAME, -p use_sim_time:=true.")
 
 # Executor kinds: "events" (rclpy.experimental.EventsExecutor) or "single"
-# (SingleThreadedExecutor).  EventsExecutor is several times faster in one process;
-# "single" is the default for a node in its own process (see docs/ARCHITECTURE.md).
+# (SingleThreadedExecutor).  EventsExecutor is several times faster and has the shorter
+# latency tail; nodes drive it with spin_once() in a loop, since its spin() has been seen to
+# busy-loop (docs/ARCHITECTURE.md).  HAMMER_EXECUTOR=single selects the fallback.
 EXECUTOR_ENV = "HAMMER_EXECUTOR"
+DEFAULT_EXECUTOR = "events"
+# HAMMER_RT_PRIORITY=N (1-99) runs a node under SCHED_FIFO at priority N, where permitted.
+RT_PRIORITY_ENV = "HAMMER_RT_PRIORITY"
 
 
 def make_executor(context=None, kind: str | None = None):
     """An executor of the requested kind on ``context``, falling back to single-threaded."""
     import rclpy.executors
 
-    kind = kind or os.environ.get(EXECUTOR_ENV, "single")
+    kind = kind or os.environ.get(EXECUTOR_ENV, DEFAULT_EXECUTOR)
     if kind == "events":
         try:
             from rclpy.experimental import EventsExecutor
@@ -30,6 +34,35 @@ def make_executor(context=None, kind: str | None = None):
     elif kind != "single":
         raise ValueError(f"unknown executor kind {kind!r}; expected 'events' or 'single'")
     return rclpy.executors.SingleThreadedExecutor(context=context)
+
+
+def apply_realtime_priority(priority: int | None = None) -> bool:
+    """Run this process under SCHED_FIFO (``priority`` or $HAMMER_RT_PRIORITY); False if not allowed.
+
+    Also freezes the objects allocated so far out of the garbage collector, whose full
+    collections are the largest source of latency outliers in a Python control loop.
+    """
+    import gc
+
+    if priority is None:
+        priority = int(os.environ.get(RT_PRIORITY_ENV, "0") or 0)
+    if priority <= 0:
+        return False
+    gc.collect()
+    gc.freeze()
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(min(priority, 99)))
+    except (AttributeError, PermissionError, OSError):
+        return False
+    return True
+
+
+def spin_until_shutdown(executor, context=None, step_s: float = 0.1) -> None:
+    """Spin with spin_once() until the context shuts down (SIGINT/SIGTERM shut it down)."""
+    import rclpy
+
+    while rclpy.ok(context=context):
+        executor.spin_once(timeout_sec=step_s)
 
 
 def split_ros_args(argv: Sequence[str]) -> list[str]:
@@ -75,7 +108,8 @@ def run_node(make_node: Callable[[argparse.Namespace], object], *, prog: str, de
             return 2
         executor = make_executor(kind=executor_kind)
         executor.add_node(node)
-        executor.spin()
+        apply_realtime_priority()
+        spin_until_shutdown(executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

@@ -1,0 +1,68 @@
+"""The paper's three experiments and the four controllers compared, as data.
+
+Durations, the step's start height and its evaluation window are those of the controller's
+plain-Python closed loop (:mod:`hammer_control.closed_loop`), so the cell's numbers and the
+core's are comparable.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..closed_loop import DURATION_S, STEP_START_M, STEP_WINDOW_BAND_M
+from ..planner.trajectories import paper_profile
+
+
+@dataclass(frozen=True)
+class Experiment:
+    name: str  # step, constant, fast
+    duration_s: float
+    initial_ram_height_m: float
+    # The step's indices start when the true ram first comes within this band of the
+    # target: the rise itself is a commanded stroke, not tracking (docs/RESULTS.md).
+    window_band_m: float | None = None
+
+    def reference(self, sample_period_s: float):
+        return paper_profile(self.name, self.duration_s, sample_period_s)
+
+    def evaluation_mask(self, reference_m: np.ndarray, truth_m: np.ndarray) -> np.ndarray:
+        if self.window_band_m is None:
+            return np.ones(reference_m.shape, dtype=bool)
+        # On target: the reference already is the step's final value (not the hold position
+        # the controller kept before the trajectory reached it) and the ram is within the band.
+        at_target = np.abs(reference_m - reference_m[-1]) < 1e-9
+        inside = at_target & (np.abs(reference_m - truth_m) <= self.window_band_m)
+        if not inside.any():
+            return inside
+        return np.arange(reference_m.size) >= int(np.argmax(inside))
+
+
+EXPERIMENTS = (
+    Experiment("step", DURATION_S["step"], STEP_START_M, window_band_m=STEP_WINDOW_BAND_M),
+    Experiment("constant", DURATION_S["constant"], float(paper_profile("constant", 1.0)[1][0])),
+    Experiment("fast", DURATION_S["fast"], float(paper_profile("fast", 1.0)[1][0])),
+)
+
+
+@dataclass(frozen=True)
+class ControllerSetup:
+    label: str  # tc, pid_paper, pid_tuned, fuzzy_pid
+    mode: str  # the controller node's mode parameter
+    parameters: dict = field(default_factory=dict)
+
+
+CONTROLLER_LABELS = ("tc", "pid_paper", "pid_tuned", "fuzzy_pid")
+
+
+def controller_setups(tuned_gains: dict) -> tuple[ControllerSetup, ...]:
+    return (ControllerSetup("tc", "tc"), ControllerSetup("pid_paper", "pid"),
+            ControllerSetup("pid_tuned", "pid", dict(tuned_gains)),
+            ControllerSetup("fuzzy_pid", "fuzzy_pid"))
+
+
+def experiment(name: str) -> Experiment:
+    for exp in EXPERIMENTS:
+        if exp.name == name:
+            return exp
+    raise KeyError(f"unknown experiment {name!r}; expected one of {[e.name for e in EXPERIMENTS]}")

@@ -1,0 +1,56 @@
+"""The cell: bring up the whole graph and run the paper's experiments (``make run``).
+
+Lockstep (default): plant_sim, sensor_driver, controller, planner and the recorder in one
+process on one executor, advancing one control period per valve command; each of the
+paper's three experiments is run with TC, PID (paper gains), PID (tuned) and fuzzy-PID.
+Results go to results/<timestamp>/ (results/latest links to it).
+
+Realtime (--realtime): the same graph against the wall clock, until Ctrl-C, for driving by
+hand from other terminals (arm, handle, planner strike, record).
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+from hammer_msgs_py.runtime import parse_args
+
+from .experiments import CONTROLLER_LABELS, EXPERIMENTS
+
+DEFAULT_RESULTS = Path(os.environ.get("HAMMER_RESULTS_DIR", "results"))
+
+
+def _add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--realtime", action="store_true",
+                        help="run the graph against the wall clock until Ctrl-C")
+    parser.add_argument("--experiments", nargs="+", default=[e.name for e in EXPERIMENTS],
+                        choices=[e.name for e in EXPERIMENTS], metavar="NAME",
+                        help="experiments to run (default: step constant fast)")
+    parser.add_argument("--controllers", nargs="+", default=list(CONTROLLER_LABELS),
+                        choices=list(CONTROLLER_LABELS), metavar="NAME",
+                        help="controllers to compare (default: tc pid_paper pid_tuned fuzzy_pid)")
+    parser.add_argument("--results-dir", type=Path, default=DEFAULT_RESULTS,
+                        help="where results/<timestamp>/ is created (default: results)")
+    parser.add_argument("--no-bag", action="store_true", help="do not record bags of the runs")
+    parser.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    parser.add_argument("--sample-rate-hz", type=float, default=250.0, choices=(250.0, 1000.0))
+
+
+def main(argv=None) -> int:
+    args, argv = parse_args("cell", __doc__.strip().splitlines()[0], argv, _add_arguments)
+    if args.realtime:
+        from .realtime import run_realtime
+
+        return run_realtime(argv, sample_rate_hz=args.sample_rate_hz)
+    from .session import run_session
+
+    return run_session(experiments=args.experiments, controllers=args.controllers,
+                       results_dir=args.results_dir, record_bags=not args.no_bag,
+                       figures=not args.no_figures, sample_rate_hz=args.sample_rate_hz)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,190 @@
+"""One experiment run: the whole graph in one process, lockstep, through the real interfaces.
+
+The cell's own node (``cell``) plays the upper computer: it arms the controller through its
+service, sends the reference on ``/hammer/reference`` and logs the controller status and the
+simulator's truth from their topics.  No core is called directly.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import rclpy
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import SetBool
+from trajectory_msgs.msg import JointTrajectory
+
+from hammer_msgs_py import ContractError, Services, Topics
+from hammer_msgs_py.adapters import ControllerStatus, HammerState, ReferenceTrajectory
+from hammer_msgs_py.qos import REFERENCE_QOS, SAMPLE_QOS
+from hammer_msgs_py.runtime import make_executor
+
+from .experiments import ControllerSetup, Experiment
+from .indices import TrackingIndices, tracking_indices
+
+CELL_NODE_NAME = "cell"
+
+
+@dataclass
+class RunLog:
+    """Samples of one run, aligned on the sample time; times from the experiment start."""
+
+    time_s: np.ndarray
+    reference_m: np.ndarray
+    truth_m: np.ndarray
+    measured_m: np.ndarray
+    output_ma: np.ndarray
+    wall_s: float  # whole run, bring-up included
+    loop_wall_s: float  # from the reference to the end of the experiment
+    sim_s: float
+
+    @property
+    def realtime_factor(self) -> float:
+        return self.sim_s / self.loop_wall_s if self.loop_wall_s > 0 else float("inf")
+
+    def indices(self, source: str, mask=None) -> TrackingIndices:
+        position = self.truth_m if source == "truth" else self.measured_m
+        return tracking_indices(self.reference_m, position, self.output_ma, mask=mask)
+
+
+class CellOperator(Node):
+    """Arms the controller, sends the reference, and logs what the graph publishes."""
+
+    def __init__(self, *, context=None) -> None:
+        super().__init__(CELL_NODE_NAME, context=context,
+                         parameter_overrides=[Parameter("use_sim_time", value=True)])
+        self.status: dict[int, tuple[float, float, float]] = {}
+        self.truth: dict[int, float] = {}
+        self.refused = 0
+        self.last_sample_time_s = -1.0
+        self.create_subscription(Float64MultiArray, Topics.CONTROLLER_STATUS, self._on_status, SAMPLE_QOS)
+        self.create_subscription(JointState, Topics.PLANT_TRUTH, self._on_truth, SAMPLE_QOS)
+        self.reference_pub = self.create_publisher(JointTrajectory, Topics.REFERENCE, REFERENCE_QOS)
+        self.arm_client = self.create_client(SetBool, Services.ARM)
+
+    @staticmethod
+    def _key(t: float) -> int:
+        return int(round(t * 1e6))
+
+    def _on_status(self, msg) -> None:
+        try:
+            s = ControllerStatus.from_msg(msg)
+        except ContractError:
+            self.refused += 1
+            return
+        self.status[self._key(s.sample_time_s)] = (s.reference_m, s.measured_m, s.output_ma)
+        self.last_sample_time_s = max(self.last_sample_time_s, s.sample_time_s)
+
+    def _on_truth(self, msg) -> None:
+        try:
+            s = HammerState.from_msg(msg)
+        except ContractError:
+            self.refused += 1
+            return
+        self.truth[self._key(s.sample_time_s)] = s.ram_position_m
+
+    def log_from(self, start_s: float, end_s: float) -> tuple[np.ndarray, ...]:
+        keys = sorted(k for k in self.status if k in self.truth
+                      and self._key(start_s) <= k <= self._key(end_s))
+        t = np.array([k * 1e-6 - start_s for k in keys])
+        ref = np.array([self.status[k][0] for k in keys])
+        meas = np.array([self.status[k][1] for k in keys])
+        out = np.array([self.status[k][2] for k in keys])
+        truth = np.array([self.truth[k] for k in keys])
+        return t, ref, truth, meas, out
+
+
+def build_graph(context, experiment: Experiment, controller: ControllerSetup, *,
+                sample_rate_hz: float = 250.0, bag_path: Path | None = None,
+                plant_overrides: dict | None = None):
+    """Instantiate every node of the cell on ``context``; returns (operator, nodes)."""
+    from hammer_plant.plant_node import PlantSimNode
+    from hammer_sensors.driver_node import SensorDriverNode
+
+    from ..controller_node import ControllerNode
+    from ..planner.planner_node import PlannerNode
+
+    def params(values: dict) -> list[Parameter]:
+        return [Parameter(k, value=v) for k, v in values.items()]
+
+    sim = {"use_sim_time": True}
+    plant_values = {"mode": "lockstep", "sample_rate_hz": float(sample_rate_hz),
+                    "initial_ram_height_m": experiment.initial_ram_height_m,
+                    "initial_servo_position_m": 0.0, "initial_workpiece_height_m": 0.0}
+    plant_values.update(plant_overrides or {})
+    nodes = [PlantSimNode(context=context, parameter_overrides=params(plant_values))]
+    nodes.append(SensorDriverNode(context=context, parameter_overrides=params(sim)))
+    ctl_values = dict(sim, mode=controller.mode, dt_s=1.0 / sample_rate_hz, **controller.parameters)
+    nodes.append(ControllerNode(context=context, parameter_overrides=params(ctl_values)))
+    nodes.append(PlannerNode(context=context, parameter_overrides=params(sim)))
+    if bag_path is not None:
+        from hammer_sensors.bag.recorder_node import BagRecorder
+
+        nodes.append(BagRecorder(bag_path, context=context, parameter_overrides=params(sim)))
+    operator = CellOperator(context=context)
+    return operator, nodes
+
+
+def _spin_until(executor, predicate, timeout_s: float) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while not predicate():
+        if time.monotonic() > deadline:
+            return False
+        executor.spin_once(timeout_sec=0.05)
+    return True
+
+
+def run_experiment(experiment: Experiment, controller: ControllerSetup, *,
+                   sample_rate_hz: float = 250.0, bag_path: Path | None = None,
+                   timeout_s: float = 600.0, executor_kind: str = "events") -> RunLog:
+    """Run one experiment with one controller in lockstep; returns the aligned log."""
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    executor = make_executor(context, executor_kind)
+    nodes: list = []
+    wall_start = time.perf_counter()
+    try:
+        operator, nodes = build_graph(context, experiment, controller,
+                                      sample_rate_hz=sample_rate_hz, bag_path=bag_path)
+        nodes.append(operator)
+        for node in nodes:
+            executor.add_node(node)
+        if not _spin_until(executor, lambda: operator.arm_client.service_is_ready(), 30.0):
+            raise RuntimeError("controller arm service did not appear")
+        # The loop runs (disarmed, safe valve) as soon as the peers match; arm at the first
+        # status sample so the experiment starts from the initial state.
+        if not _spin_until(executor, lambda: operator.last_sample_time_s >= 0.0, 30.0):
+            raise RuntimeError("no controller status: is the loop closed?")
+        future = operator.arm_client.call_async(SetBool.Request(data=True))
+        if not _spin_until(executor, future.done, 30.0) or not future.result().success:
+            reason = future.result().message if future.done() else "no response"
+            raise RuntimeError(f"controller refused to arm: {reason}")
+        period = 1.0 / sample_rate_hz
+        start_s = operator.last_sample_time_s + period
+        times, positions, velocities = experiment.reference(period)
+        traj = ReferenceTrajectory(start_s, tuple(times), tuple(positions), tuple(velocities))
+        operator.reference_pub.publish(traj.to_msg())
+        loop_start = time.perf_counter()
+        end_s = start_s + experiment.duration_s
+        ok = _spin_until(executor, lambda: operator.last_sample_time_s >= end_s + period, timeout_s)
+        if not ok:
+            raise RuntimeError(f"{experiment.name}/{controller.label}: sim time stuck at "
+                               f"{operator.last_sample_time_s:.3f} s (end {end_s:.3f} s)")
+        loop_wall_s = time.perf_counter() - loop_start
+        t, ref, truth, meas, out = operator.log_from(start_s, end_s)
+        return RunLog(t, ref, truth, meas, out, time.perf_counter() - wall_start,
+                      loop_wall_s, experiment.duration_s)
+    finally:
+        for node in nodes:
+            executor.remove_node(node)
+            close = getattr(node, "close", None)
+            if close is not None:
+                close()
+            node.destroy_node()
+        executor.shutdown()
+        rclpy.try_shutdown(context=context)

@@ -1,0 +1,79 @@
+"""A lockstep session: every experiment with every controller, then results and figures."""
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+from .experiments import controller_setups, experiment
+from .figures import experiment_figure, summary_figure
+from .report import ResultRow, markdown_table, text_table, write_csv
+from .runner import run_experiment
+from .tune_pid import TUNED_FILE, load_tuned_gains
+
+
+def new_results_dir(results_dir: Path) -> Path:
+    stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime())
+    out = results_dir / stamp
+    suffix = 1
+    while out.exists():
+        out = results_dir / f"{stamp}-{suffix}"
+        suffix += 1
+    out.mkdir(parents=True)
+    latest = results_dir / "latest"
+    if latest.is_symlink() or latest.exists():
+        latest.unlink()
+    latest.symlink_to(out.name)
+    return out
+
+
+def run_session(*, experiments, controllers, results_dir: Path, record_bags: bool = True,
+                figures: bool = True, sample_rate_hz: float = 250.0, progress=None) -> int:
+    if progress is None:
+        def progress(line: str) -> None:
+            print(line, flush=True)
+    tuned = load_tuned_gains(TUNED_FILE)
+    setups = [s for s in controller_setups(tuned) if s.label in controllers]
+    out = new_results_dir(Path(results_dir))
+    progress(f"cell: lockstep at {sample_rate_hz:g} Hz, {len(experiments)} experiments x "
+             f"{len(setups)} controllers -> {out}")
+    rows: list[ResultRow] = []
+    logs: dict[str, dict] = {}
+    timing = []
+    total = len(experiments) * len(setups)
+    n = 0
+    for exp_name in experiments:
+        exp = experiment(exp_name)
+        logs[exp_name] = {}
+        for setup in setups:
+            n += 1
+            bag = out / "bags" / f"{exp_name}_{setup.label}" if record_bags else None
+            if bag is not None:
+                bag.parent.mkdir(exist_ok=True)
+            log = run_experiment(exp, setup, sample_rate_hz=sample_rate_hz, bag_path=bag)
+            logs[exp_name][setup.label] = log
+            mask = exp.evaluation_mask(log.reference_m, log.truth_m)
+            for source in ("truth", "measured"):
+                rows.append(ResultRow(exp_name, setup.label, source, log.indices(source, mask)))
+            truth = rows[-2].indices
+            timing.append({"experiment": exp_name, "controller": setup.label, "sim_s": log.sim_s,
+                           "loop_wall_s": log.loop_wall_s, "run_wall_s": log.wall_s})
+            progress(f"[{n}/{total}] {exp_name:<8} {setup.label:<9} Imax {truth.imax_mm:7.2f} mm  "
+                     f"Isd {truth.isd_mm:6.2f} mm  Ico {truth.ico:5.2f} mA  "
+                     f"({log.sim_s:.0f} s simulated in {log.loop_wall_s:.1f} s, "
+                     f"{log.realtime_factor:.1f}x real time)")
+    write_csv(rows, out / "indices.csv")
+    (out / "indices.md").write_text(markdown_table(rows))
+    (out / "timing.json").write_text(json.dumps(timing, indent=2) + "\n")
+    (out / "pid_tuned.json").write_text(json.dumps(tuned, indent=2) + "\n")
+    if figures:
+        for exp_name, runs in logs.items():
+            experiment_figure(exp_name, runs, out / f"{exp_name}.png")
+        summary_figure(rows, out / "summary.png")
+    progress("")
+    progress(text_table(rows))
+    progress("")
+    progress(f"results: {out}/indices.csv, indices.md"
+             + (", step.png, constant.png, fast.png, summary.png" if figures else "")
+             + (", bags/" if record_bags else ""))
+    return 0

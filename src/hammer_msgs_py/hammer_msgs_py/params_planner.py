@@ -1,0 +1,58 @@
+"""Parameters of the planner node (appended to the contract).
+
+The blow program (``program``) and its request are parameters; ``/hammer/planner/strike``
+runs it.  Ranges here are the hard limits of each value on its own; whether a request
+is possible on this hammer (energy above what the stroke and pressure allow, a target
+above the workpiece, a rate the cycle cannot keep) is decided by the planner against its
+energy model, and refused with the reason through the parameter result or the strike
+response.  docs/PLANNER.md explains each default.
+"""
+from __future__ import annotations
+
+from .names import Nodes, RAM_HEIGHT_MAX_M
+from .parameters import ParamSpec, register
+
+PLANNER_PROGRAMS = ("single", "continuous", "forge_to_pass", "pass_schedule")
+MAX_BLOW_RATE_PER_MIN = 80.0  # the hand-operated hammer's rate the paper cites
+
+
+def _positive(value):
+    return None if value > 0.0 else "must be > 0 (above the anvil)"
+
+
+PLANNER_PARAMS = register(Nodes.PLANNER, (
+    ParamSpec("program", "single", "blow program the strike service runs", choices=PLANNER_PROGRAMS),
+    ParamSpec("energy_j", 12000.0, "blow energy of single and continuous blows (kinetic, at impact)", "J",
+              min=1.0, max=100e3),
+    ParamSpec("blow_rate_per_min", 60.0, "blow rate of continuous blows", "1/min",
+              min=1.0, max=MAX_BLOW_RATE_PER_MIN),
+    ParamSpec("blow_count", 0, "continuous blows to strike (0 = until stop)", min=0, max=100000),
+    ParamSpec("workpiece_height_m", 0.18, "workpiece height on the anvil when the program starts", "m",
+              min=0.005, max=RAM_HEIGHT_MAX_M),
+    ParamSpec("target_height_m", 0.15, "forge to pass: target workpiece height", "m",
+              min=0.0, max=RAM_HEIGHT_MAX_M, check=_positive),
+    ParamSpec("tolerance_m", 0.001, "forge to pass: accepted final height error", "m", min=1e-5, max=0.05),
+    ParamSpec("min_energy_j", 0.0, "forge to pass: lightest blow allowed", "J", min=0.0, max=100e3),
+    ParamSpec("max_energy_j", 30000.0, "forge to pass: heaviest blow allowed", "J", min=1.0, max=100e3),
+    ParamSpec("pass_schedule_file", "", "pass schedule YAML (program pass_schedule)"),
+    ParamSpec("calibration_file", "", "energy model calibration YAML from commissioning ('' = nominal)",
+              read_only=True),
+    ParamSpec("supply_pressure_pa", 14.0e6, "accumulator supply pressure the model assumes", "Pa",
+              min=1.0e6, max=30.0e6),
+    ParamSpec("deformation_resistance_j", 540e3,
+              "initial workpiece resistance k of h' = h exp(-E/k) (flow stress x volume)", "J",
+              min=1e3, max=1e9),
+    ParamSpec("energy_learning_gain", 0.8, "blow-to-blow energy correction per blow (0 = off)",
+              min=0.0, max=1.0),
+    ParamSpec("lift_offset_gain", 0.7, "blow-to-blow lift offset correction per blow (0 = off)",
+              min=0.0, max=1.0),
+    ParamSpec("settle_s", 0.25, "rest at the lift height before each strike", "s", min=0.0, max=5.0),
+    ParamSpec("max_speed_mps", 2.0, "lift and return speed limit of the reference", "m/s",
+              min=0.05, max=5.0),
+    ParamSpec("max_accel_mps2", 20.0, "lift and return acceleration limit of the reference", "m/s^2",
+              min=0.1, max=100.0),
+    ParamSpec("strike_depth_m", 0.03, "strike reference end below the workpiece top", "m",
+              min=0.0, max=0.2),
+    ParamSpec("diagnostics_period_s", 1.0, "period of the /diagnostics report", "s",
+              min=0.05, max=60.0, read_only=True),
+))

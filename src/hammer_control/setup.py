@@ -1,3 +1,5 @@
+from glob import glob
+
 from setuptools import find_packages, setup
 
 package_name = 'hammer_control'
@@ -9,6 +11,7 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
+        ('share/' + package_name + '/config', glob('config/*.yaml')),
     ],
     install_requires=['setuptools'],
     zip_safe=True,
@@ -20,7 +23,8 @@ setup(
         'console_scripts': [
             'controller = hammer_control.controller_node:main',
             'planner = hammer_control.planner.planner_node:main',
-            'cell = hammer_control.cell.main:main'
+            'cell = hammer_control.cell.main:main',
+            'cellctl = hammer_control.cell.ctl:main'
         ],
     },
 )

@@ -17,6 +17,7 @@
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <!-- rosbags (bag record/play/info) is a pip package, pinned in the workspace requirements.txt -->
 
   <test_depend>python3-pytest</test_depend>
 

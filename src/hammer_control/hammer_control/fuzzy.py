@@ -76,13 +76,14 @@ def _label_strengths(fire_flat, output_k):
 
 def _centroid(strengths):
     """Centroid of max-aggregated, min-clipped output sets (normalised universe)."""
-    agg = np.zeros((strengths.shape[0], _Z_GRID.size))
+    n = strengths.shape[0]
+    agg = np.zeros((n, _Z_GRID.size))
+    clipped = np.empty_like(agg)
     for label in range(N_SETS):
         w = strengths[:, label]
-        active = w > 0.0
-        if active.any():
-            idx = np.nonzero(active)[0]
-            agg[idx] = np.maximum(agg[idx], np.minimum(w[idx, None], _MU_OUT[label][None, :]))
+        if w.any():
+            np.minimum(w[:, None], _MU_OUT[label][None, :], out=clipped)
+            np.maximum(agg, clipped, out=agg)
     weights = agg @ _TRAPZ_W
     moments = agg @ _TRAPZ_WZ
     return moments / weights   # the sets cover the universe, so weights > 0 everywhere
@@ -135,7 +136,7 @@ class CompiledSurface:
     of that width to its grid cell in O(1).
     """
 
-    def __init__(self, axis=None, chunk=4000):
+    def __init__(self, axis=None, chunk=250):
         if axis is None:
             axis, bin_step = default_axis()
         else:

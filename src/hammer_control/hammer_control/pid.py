@@ -52,9 +52,17 @@ class PID:
         self.last_gains = (self.kp, self.ki, self.kd)
         self.saturated = False
 
-    def track(self, output):
-        """Bumpless transfer: the next output starts from `output` at the last error."""
+    def track(self, output, error=None):
+        """Bumpless transfer: the next output starts from `output`.
+
+        With `error` (the error of the coming sample) the transfer is exact: the
+        derivative restarts from zero and the proportional part is pre-compensated.
+        """
         kp, _, kd = self.last_gains
+        if error is not None:
+            self.prev_error = float(error)
+            self.last_error = float(error)
+            self.derivative = 0.0
         self.integral = float(output) - kp * self.last_error - kd * self.derivative
         self.integral = min(max(self.integral, self.out_min), self.out_max)
         self.last_output = min(max(float(output), self.out_min), self.out_max)

@@ -75,9 +75,13 @@ SERVICES: tuple[ServiceSpec, ...] = (
     ServiceSpec(Services.STOP, "std_srvs/srv/Trigger", "planner", "stop after a safe return"),
     ServiceSpec(Services.RECORDER_PAUSE, "std_srvs/srv/Trigger", "recorder", "pause recording"),
     ServiceSpec(Services.RECORDER_RESUME, "std_srvs/srv/Trigger", "recorder", "resume recording"),
+    ServiceSpec(Services.RECORDER_SPLIT, "std_srvs/srv/Trigger", "recorder", "close the current bag file and start the next"),
+    ServiceSpec(Services.RECORDER_IS_PAUSED, "std_srvs/srv/Trigger", "recorder", "success = recording is paused"),
     ServiceSpec(Services.PLAYER_PAUSE, "std_srvs/srv/Trigger", "player", "pause playback"),
     ServiceSpec(Services.PLAYER_RESUME, "std_srvs/srv/Trigger", "player", "resume playback"),
     ServiceSpec(Services.PLAYER_STEP, "std_srvs/srv/Trigger", "player", "publish the next message while paused"),
+    ServiceSpec(Services.PLAYER_TOGGLE, "std_srvs/srv/Trigger", "player", "pause if playing, resume if paused"),
+    ServiceSpec(Services.PLAYER_IS_PAUSED, "std_srvs/srv/Trigger", "player", "success = playback is paused"),
 )
 
 LABELLED_KINDS = (AdcFrame, ControllerStatus, BlowReport, PlantPressures)

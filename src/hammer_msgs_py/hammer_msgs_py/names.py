@@ -61,9 +61,13 @@ class Services:
     STOP = f"{NAMESPACE}/planner/stop"
     RECORDER_PAUSE = f"{NAMESPACE}/recorder/pause"
     RECORDER_RESUME = f"{NAMESPACE}/recorder/resume"
+    RECORDER_SPLIT = f"{NAMESPACE}/recorder/split_bagfile"
+    RECORDER_IS_PAUSED = f"{NAMESPACE}/recorder/is_paused"
     PLAYER_PAUSE = f"{NAMESPACE}/player/pause"
     PLAYER_RESUME = f"{NAMESPACE}/player/resume"
     PLAYER_STEP = f"{NAMESPACE}/player/step"
+    PLAYER_TOGGLE = f"{NAMESPACE}/player/toggle_paused"
+    PLAYER_IS_PAUSED = f"{NAMESPACE}/player/is_paused"
 
 
 class Nodes:

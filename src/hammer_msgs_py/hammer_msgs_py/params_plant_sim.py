@@ -30,6 +30,11 @@ PLANT_SIM_PARAMS = register(Nodes.PLANT_SIM, (
               read_only=True),
     ParamSpec("truth_every_n_samples", 1, "publish truth and pressures every n-th sample", "",
               min=1, max=10000),
+    ParamSpec("latency_report_file", "",
+              "realtime: write sample-to-command latency (p50/p99, deadline misses) as JSON "
+              "to this file on shutdown ('' = not measured)", read_only=True),
+    ParamSpec("latency_warmup_s", 0.0, "realtime: wall time before latency is counted", "s",
+              min=0.0, max=3600.0, read_only=True),
     ParamSpec("diagnostics_period_s", 1.0, "period of the /diagnostics report (wall)", "s",
               min=0.05, max=60.0, read_only=True),
     ParamSpec("fault_sensor_noise_scale", 1.0, "multiplies the transducers' noise (0 = none)", "",

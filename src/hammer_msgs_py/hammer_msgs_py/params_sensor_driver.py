@@ -17,7 +17,8 @@ SOURCES = (SOURCE_TOPIC, SOURCE_BAG)
 def _sorted_table(values) -> str | None:
     for i in range(1, len(values)):
         if not values[i] > values[i - 1]:
-            return f"table must be strictly increasing (index {i}: {values[i]} after {values[i - 1]})"
+            return (f"table must be strictly increasing "
+                    f"(index {i}: {values[i]} after {values[i - 1]})")
     return None
 
 
@@ -27,7 +28,8 @@ def _nonzero(value) -> str | None:
 
 def _channel(name: str, gain: float, offset: float, low: float, high: float, margin: float,
              noise: float, jerk: float, speed: float, accel: float,
-             gate: float) -> tuple[ParamSpec, ...]:
+             gate: float, end_stop_zone: float, coast_decay: float,
+             confirm_after: int, reacquire: int) -> tuple[ParamSpec, ...]:
     c = name
     return (
         ParamSpec(f"{c}.gain_v_per_m", gain, f"{c} transducer gain (volts = gain * m + offset)",
@@ -59,10 +61,20 @@ def _channel(name: str, gain: float, offset: float, low: float, high: float, mar
         ParamSpec(f"{c}.rebound_fraction", 0.15,
                   f"{c} share of the speed a stop may reverse within one sample", "",
                   min=0.0, max=2.0),
+        ParamSpec(f"{c}.end_stop_zone_m", end_stop_zone,
+                  f"{c} can stop dead only within this distance of its calibrated range's ends; "
+                  "0 = anywhere (a workpiece of any height)", "m", min=0.0, max=1.0),
+        ParamSpec(f"{c}.coast_accel_decay", coast_decay,
+                  f"{c} factor on the acceleration estimate per sample without a reading "
+                  "(1 = keep: a sustained drive; below 1: a valve-driven stroke whose "
+                  "acceleration ends within samples)", "", min=0.0, max=1.0),
+        ParamSpec(f"{c}.confirm_after_rejects", confirm_after,
+                  f"{c} rejections in a row after which one reading no longer re-enters "
+                  "(only re-acquisition does)", "samples", min=1, max=1000),
         ParamSpec(f"{c}.max_coast_s", 0.06,
                   f"{c} longest time without an accepted reading before the channel is lost",
                   "s", min=1e-4, max=5.0),
-        ParamSpec(f"{c}.reacquire_samples", 3,
+        ParamSpec(f"{c}.reacquire_samples", reacquire,
                   f"{c} consistent rejected readings that restart the filter", "samples",
                   min=2, max=100),
     )
@@ -78,8 +90,8 @@ def _table(values) -> str | None:
 
 
 SENSOR_DRIVER_PARAMS = register(Nodes.SENSOR_DRIVER, (
-    *_channel("ram", 9.0, 0.5, 0.0, 1.0, 0.02, 0.0015, 1.0e5, 12.0, 250.0, 3.0),
-    *_channel("servo", 150.0, 5.0, -0.03, 0.03, 0.002, 1.0e-4, 1.0e7, 1.5, 400.0, 4.0),
+    *_channel("ram", 9.0, 0.5, 0.0, 1.0, 0.02, 0.0015, 1.0e5, 12.0, 250.0, 3.0, 0.0, 1.0, 6, 5),
+    *_channel("servo", 150.0, 5.0, -0.03, 0.03, 0.002, 1.0e-4, 1.0e4, 1.5, 300.0, 3.0, 0.004, 0.5, 2, 3),
     ParamSpec("frame_timeout_s", 0.1, "no valid A/D frame for longer than this is an ERROR",
               "s", min=1e-3, max=60.0),
     ParamSpec("frozen_timeout_s", 0.5,

@@ -78,6 +78,9 @@ class ChannelCalibration:
         _strictly_increasing(f"{c}.linearisation_in_m", table_in)
         # A falling output would make the calibrated position run backwards.
         _strictly_increasing(f"{c}.linearisation_out_m", table_out)
+        if table_in == table_out:
+            # An identity table (the parameter default) corrects nothing, also beyond its ends.
+            table_in = table_out = ()
         object.__setattr__(self, "linearisation_in_m", table_in)
         object.__setattr__(self, "linearisation_out_m", table_out)
         # Pre-computed for the per-sample path.
@@ -132,9 +135,10 @@ class ChannelCalibration:
 
 def calibration_from_span(channel: str, low_m: float, high_m: float, low_v: float,
                           high_v: float, range_margin_m: float = 0.0) -> ChannelCalibration:
-    """Calibration for a transducer that reads ``low_v`` at ``low_m`` and ``high_v`` at ``high_m``."""
+    """Calibration of a transducer reading ``low_v`` at ``low_m`` and ``high_v`` at ``high_m``."""
     low_m, high_m = _finite(f"{channel}.low_m", low_m), _finite(f"{channel}.high_m", high_m)
     if not high_m > low_m:
         raise CalibrationError(f"{channel}.high_m={high_m!r}: must be above low_m={low_m!r}")
-    gain = (_finite(f"{channel}.high_v", high_v) - _finite(f"{channel}.low_v", low_v)) / (high_m - low_m)
+    span_v = _finite(f"{channel}.high_v", high_v) - _finite(f"{channel}.low_v", low_v)
+    gain = span_v / (high_m - low_m)
     return ChannelCalibration(channel, gain, low_v - gain * low_m, low_m, high_m, range_margin_m)

@@ -30,14 +30,18 @@ class BlowProfile:
 
 @dataclass(frozen=True)
 class TransducerNoise:
-    gain_v_per_m: float = 10.0
-    offset_v: float = 0.0
+    """Defaults follow the plant simulator's ram transducer, plus spikes it does not model."""
+
+    gain_v_per_m: float = 9.0
+    offset_v: float = 0.5
     noise_v: float = 0.002
-    lsb_v: float = 20.0 / 4096.0  # 12-bit card on +-10 V
+    adc_min_v: float = 0.0
+    adc_max_v: float = 10.0
+    adc_bits: int = 12
     lag_s: float = 0.001
-    vibration_v: float = 0.05
-    vibration_hz: float = 180.0
-    vibration_decay_s: float = 0.03
+    vibration_v: float = 0.054  # 6 mV per m/s of impact speed at about 9 m/s
+    vibration_hz: float = 140.0
+    vibration_decay_s: float = 0.04
     spike_probability: float = 0.3  # per sample, within the spike window
     spike_window_s: float = 0.08
     spike_min_v: float = 0.3
@@ -111,7 +115,9 @@ def synthetic_blow(sample_rate_hz: float = 250.0, seed: int = 1,
     amplitude = rng.uniform(noise.spike_min_v, noise.spike_max_v, len(t)) \
         * rng.choice([-1.0, 1.0], len(t))
     volts = volts + spikes * amplitude
-    volts = np.clip(np.round(volts / noise.lsb_v) * noise.lsb_v, -10.0, 10.0)
+    volts = np.clip(volts, noise.adc_min_v, noise.adc_max_v)
+    lsb = (noise.adc_max_v - noise.adc_min_v) / ((1 << noise.adc_bits) - 1)
+    volts = noise.adc_min_v + np.round((volts - noise.adc_min_v) / lsb) * lsb
     return {"time_s": t, "truth_position_m": truth_pos, "truth_velocity_mps": truth_vel,
             "volts": volts, "spike": spikes, "impact_time_s": float(t_impact),
             "gain_v_per_m": noise.gain_v_per_m, "offset_v": noise.offset_v}

@@ -99,10 +99,13 @@ class CellOperator(Node):
         return t, ref, truth, meas, out
 
 
-def build_graph(context, experiment: Experiment, controller: ControllerSetup, *,
-                sample_rate_hz: float = 250.0, bag_path: Path | None = None,
-                plant_overrides: dict | None = None):
-    """Instantiate every node of the cell on ``context``; returns (operator, nodes)."""
+def build_graph(context, controller: ControllerSetup, *, initial_ram_height_m: float,
+                plant_mode: str = "lockstep", sample_rate_hz: float = 250.0,
+                bag_path: Path | None = None, plant_overrides: dict | None = None,
+                workpiece_height_m: float = 0.0) -> list:
+    """Instantiate the cell's nodes on ``context``: plant_sim, sensor_driver, controller,
+    planner, and the recorder when ``bag_path`` is given.  In lockstep every node but the
+    plant runs on the plant's simulated clock."""
     from hammer_plant.plant_node import PlantSimNode
     from hammer_sensors.driver_node import SensorDriverNode
 
@@ -112,22 +115,32 @@ def build_graph(context, experiment: Experiment, controller: ControllerSetup, *,
     def params(values: dict) -> list[Parameter]:
         return [Parameter(k, value=v) for k, v in values.items()]
 
-    sim = {"use_sim_time": True}
-    plant_values = {"mode": "lockstep", "sample_rate_hz": float(sample_rate_hz),
-                    "initial_ram_height_m": experiment.initial_ram_height_m,
-                    "initial_servo_position_m": 0.0, "initial_workpiece_height_m": 0.0}
+    sim = {"use_sim_time": plant_mode == "lockstep"}
+    plant_values = {"mode": plant_mode, "sample_rate_hz": float(sample_rate_hz),
+                    "initial_ram_height_m": float(initial_ram_height_m),
+                    "initial_servo_position_m": 0.0,
+                    "initial_workpiece_height_m": float(workpiece_height_m)}
     plant_values.update(plant_overrides or {})
     nodes = [PlantSimNode(context=context, parameter_overrides=params(plant_values))]
     nodes.append(SensorDriverNode(context=context, parameter_overrides=params(sim)))
     ctl_values = dict(sim, mode=controller.mode, dt_s=1.0 / sample_rate_hz, **controller.parameters)
     nodes.append(ControllerNode(context=context, parameter_overrides=params(ctl_values)))
-    nodes.append(PlannerNode(context=context, parameter_overrides=params(sim)))
+    nodes.append(PlannerNode(context=context, parameter_overrides=params(
+        dict(sim, workpiece_height_m=float(workpiece_height_m)) if workpiece_height_m > 0 else sim)))
     if bag_path is not None:
         from hammer_sensors.bag.recorder_node import BagRecorder
 
         nodes.append(BagRecorder(bag_path, context=context, parameter_overrides=params(sim)))
-    operator = CellOperator(context=context)
-    return operator, nodes
+    return nodes
+
+
+def close_nodes(executor, nodes) -> None:
+    for node in nodes:
+        executor.remove_node(node)
+        close = getattr(node, "close", None)
+        if close is not None:
+            close()
+        node.destroy_node()
 
 
 def _spin_until(executor, predicate, timeout_s: float) -> bool:
@@ -149,8 +162,9 @@ def run_experiment(experiment: Experiment, controller: ControllerSetup, *,
     nodes: list = []
     wall_start = time.perf_counter()
     try:
-        operator, nodes = build_graph(context, experiment, controller,
-                                      sample_rate_hz=sample_rate_hz, bag_path=bag_path)
+        nodes = build_graph(context, controller, initial_ram_height_m=experiment.initial_ram_height_m,
+                            sample_rate_hz=sample_rate_hz, bag_path=bag_path)
+        operator = CellOperator(context=context)
         nodes.append(operator)
         for node in nodes:
             executor.add_node(node)
@@ -180,11 +194,6 @@ def run_experiment(experiment: Experiment, controller: ControllerSetup, *,
         return RunLog(t, ref, truth, meas, out, time.perf_counter() - wall_start,
                       loop_wall_s, experiment.duration_s)
     finally:
-        for node in nodes:
-            executor.remove_node(node)
-            close = getattr(node, "close", None)
-            if close is not None:
-                close()
-            node.destroy_node()
+        close_nodes(executor, nodes)
         executor.shutdown()
         rclpy.try_shutdown(context=context)

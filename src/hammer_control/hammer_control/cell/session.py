@@ -9,7 +9,7 @@ from .experiments import controller_setups, experiment
 from .figures import experiment_figure, summary_figure
 from .report import ResultRow, markdown_table, text_table, write_csv
 from .runner import run_experiment
-from .tune_pid import TUNED_FILE, load_tuned_gains
+from .tune_pid import load_tuned_gains
 
 
 def new_results_dir(results_dir: Path) -> Path:
@@ -32,7 +32,7 @@ def run_session(*, experiments, controllers, results_dir: Path, record_bags: boo
     if progress is None:
         def progress(line: str) -> None:
             print(line, flush=True)
-    tuned = load_tuned_gains(TUNED_FILE)
+    tuned = load_tuned_gains()
     setups = [s for s in controller_setups(tuned) if s.label in controllers]
     out = new_results_dir(Path(results_dir))
     progress(f"cell: lockstep at {sample_rate_hz:g} Hz, {len(experiments)} experiments x "

@@ -19,7 +19,22 @@ from pathlib import Path
 
 import yaml
 
-TUNED_FILE = Path(__file__).resolve().parents[2] / "config" / "pid_tuned.yaml"
+# Written into the source tree; installed with the package into share/hammer_control/config.
+SOURCE_CONFIG_DIR = Path(__file__).resolve().parents[2] / "config"
+TUNED_FILE_NAME = "pid_tuned.yaml"
+TUNED_FILE = SOURCE_CONFIG_DIR / TUNED_FILE_NAME
+
+
+def tuned_file() -> Path:
+    """The tuned-gains file: the source tree's when run from it, else the installed one."""
+    if TUNED_FILE.exists():
+        return TUNED_FILE
+    try:
+        from ament_index_python.packages import get_package_share_directory
+
+        return Path(get_package_share_directory("hammer_control")) / "config" / TUNED_FILE_NAME
+    except (ImportError, LookupError):
+        return TUNED_FILE
 TRAINING_REFERENCE = "constant"
 VALIDATION_REFERENCES = ("step", "fast")
 GAIN_BOUNDS = {"kp": (0.0, 5000.0), "ki": (-50000.0, 50000.0), "kd": (-200.0, 200.0)}
@@ -72,12 +87,13 @@ def tune(max_evaluations: int = 200, progress=print) -> dict:
     }
 
 
-def load_tuned_gains(path: Path = TUNED_FILE) -> dict:
+def load_tuned_gains(path: Path | None = None) -> dict:
     """The tuned gains {kp, ki, kd}; a clear error if the file is missing or corrupt."""
     from hammer_msgs_py import ContractError
 
+    path = tuned_file() if path is None else Path(path)
     try:
-        data = yaml.safe_load(Path(path).read_text())
+        data = yaml.safe_load(path.read_text())
         gains = {k: float(data["gains"][k]) for k in ("kp", "ki", "kd")}
     except FileNotFoundError:
         raise ContractError("pid_tuned_file", str(path),

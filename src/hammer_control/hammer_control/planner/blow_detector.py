@@ -10,10 +10,14 @@ workpiece height is the ram's rest position on the workpiece after the blow.
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 from statistics import median
 
 from .errors import require_range
+
+FIT_SAMPLES = 6  # fall samples kept for the impact estimate
+CANDIDATES = 4  # of which the last few still above the contact are extrapolated
 
 
 @dataclass(frozen=True)
@@ -22,8 +26,10 @@ class DetectorSettings:
     arm_speed_mps: float = 0.5  # a downstroke faster than this may end in a blow
     impact_decel_mps2: float = 150.0  # several times what the hydraulics can do
     rest_speed_mps: float = 0.08  # on the workpiece, the ram is at rest below this
-    rest_samples: int = 4  # rest samples averaged into the workpiece height
-    contact_window_s: float = 0.12  # report by then even if the ram never settles
+    rest_after_impact_s: float = 0.1  # the sensor bracket rings after an impact (about 40 ms decay)
+    rest_samples: int = 10  # consecutive rest samples averaged into the workpiece height
+    rest_band_m: float = 0.0015  # spread of the rest samples
+    contact_window_s: float = 0.35  # report by then even if the ram never settles
     contact_offset_m: float = 0.0  # elastic sink of the ram into the workpiece under load
 
     def validate(self) -> "DetectorSettings":
@@ -32,6 +38,8 @@ class DetectorSettings:
         require_range("detector.impact_decel_mps2", self.impact_decel_mps2, 10.0, 1e5)
         require_range("detector.rest_speed_mps", self.rest_speed_mps, 1e-4, 5.0)
         require_range("detector.rest_samples", self.rest_samples, 1, 1000)
+        require_range("detector.rest_band_m", self.rest_band_m, 1e-5, 0.05)
+        require_range("detector.rest_after_impact_s", self.rest_after_impact_s, 0.0, 1.0)
         require_range("detector.contact_window_s", self.contact_window_s, 0.004, 5.0)
         require_range("detector.contact_offset_m", self.contact_offset_m, -0.05, 0.05)
         return self
@@ -55,9 +63,7 @@ class BlowDetector:
         self.reset()
 
     def reset(self) -> None:
-        self._previous: tuple[float, float, float] | None = None
-        self._before: tuple[float, float, float] | None = None
-        self._falling = False
+        self._history: deque[tuple[float, float, float]] = deque(maxlen=FIT_SAMPLES)
         self._impact: tuple[float, float, float] | None = None  # time, velocity, contact height
         self._rest: list[float] = []
         self._lowest_m = math.inf
@@ -66,51 +72,83 @@ class BlowDetector:
         if not (math.isfinite(time_s) and math.isfinite(position_m) and math.isfinite(velocity_mps)):
             return None  # a corrupt sample is skipped, not trusted
         s = self.settings
-        previous = self._previous
-        self._previous = (time_s, position_m, velocity_mps)
-        if previous is None or time_s <= previous[0]:
+        history = self._history
+        if history and time_s <= history[-1][0]:
             return None
         if self._impact is not None:
             return self._in_contact(time_s, position_m, velocity_mps)
-        decel = (velocity_mps - previous[2]) / (time_s - previous[0])
-        if self._falling and previous[2] < -s.arm_speed_mps and decel > s.impact_decel_mps2:
-            self._impact = self._impact_from(previous, self._before)
-            self._rest = []
-            self._lowest_m = position_m
-            return self._in_contact(time_s, position_m, velocity_mps)
-        if velocity_mps < -s.arm_speed_mps:
-            self._before = previous if self._falling else None
-            self._falling = True
-        else:
-            self._falling = False
+        if history:
+            last = history[-1]
+            decel = (velocity_mps - last[2]) / (time_s - last[0])
+            if last[2] < -s.arm_speed_mps and decel > s.impact_decel_mps2:
+                self._impact = self._impact_from(list(history))
+                self._rest = []
+                self._lowest_m = position_m
+                return self._in_contact(time_s, position_m, velocity_mps)
+        if velocity_mps >= -s.arm_speed_mps:
+            history.clear()  # not falling: only the current sample matters
+        history.append((time_s, position_m, velocity_mps))
         return None
 
-    def _impact_from(self, last, before) -> tuple[float, float, float]:
-        """Carry the last free-fall sample down to the contact height."""
-        t_last, y_last, v_last = last
-        speed = -v_last
-        accel = 0.0
-        if before is not None and last[0] > before[0]:
-            accel = max((before[2] - v_last) / (last[0] - before[0]), 0.0)  # downward positive
+    def _impact_from(self, falling: list[tuple[float, float, float]]) -> tuple[float, float, float]:
+        """Impact speed from the last free-fall samples, carried down to the contact height.
+
+        The last sample before the detected deceleration may already be a fraction of a
+        millisecond into the contact (slowed a little, not enough to trip the threshold),
+        so the recent samples still above the contact height are each extrapolated down to
+        it with the fall's acceleration, and the median estimate is taken.
+        """
+        t_last, y_last, v_last = falling[-1]
+        accel = 0.0  # downward positive, from the two oldest samples (surely free)
+        if len(falling) >= 2:
+            (t0, _, v0), (t1, _, v1) = falling[0], falling[1]
+            accel = max((v0 - v1) / (t1 - t0), 0.0)
         contact = self.expected_contact_m
-        if contact is None or contact >= y_last:
-            return t_last, speed, y_last
-        # Never extrapolate more than one sample period's worth of travel.
-        period = last[0] - before[0] if before is not None else 0.004
-        gap = min(y_last - contact, 1.5 * speed * period)
-        speed_hit = math.sqrt(speed ** 2 + 2.0 * accel * gap)
-        return t_last + gap / max(speed, 1e-6), speed_hit, y_last - gap
+        best = max(-v for _, _, v in falling[-2:])
+        if contact is None:
+            return t_last, best, y_last
+        estimates = []
+        for _, y_i, v_i in falling[-CANDIDATES:]:
+            speed = -v_i
+            if y_i <= contact or speed <= 0.0:
+                continue
+            # Never extrapolate further than the fall covers in 4 sample periods.
+            gap = min(y_i - contact, 4.0 * speed * 0.004)
+            estimates.append(math.sqrt(speed ** 2 + 2.0 * accel * gap))
+        if estimates:
+            # The median: a filtered velocity disturbed by the impact is one outlier.
+            best = median(estimates)
+        return t_last + max(y_last - contact, 0.0) / max(-v_last, 1e-6), best, contact
+
+    @property
+    def lowest_m(self) -> float:
+        """Lowest ram position since the impact (inf before one)."""
+        return self._lowest_m
+
+    @property
+    def in_contact(self) -> bool:
+        """An impact has been seen and the ram has not settled on the workpiece yet."""
+        return self._impact is not None
 
     def _in_contact(self, time_s: float, position_m: float, velocity_mps: float) -> DetectedBlow | None:
         s = self.settings
         impact_time, speed, contact = self._impact
         self._lowest_m = min(self._lowest_m, position_m)
+        # Rest = consecutive slow samples that agree with each other, taken only once the
+        # impact's vibration of the sensor bracket has died down; a rebound apex is slow too
+        # but does not last.
+        if time_s - impact_time < s.rest_after_impact_s:
+            return None
         if abs(velocity_mps) < s.rest_speed_mps:
             self._rest.append(position_m)
-        leaving = velocity_mps > s.rest_speed_mps and position_m > self._lowest_m + 0.005
+            recent = self._rest[-s.rest_samples:]
+            if max(recent) - min(recent) > s.rest_band_m:
+                self._rest = [position_m]
+        else:
+            self._rest = []
         timed_out = time_s - impact_time > s.contact_window_s
-        if len(self._rest) >= s.rest_samples or leaving or timed_out:
-            rest = median(self._rest) if self._rest else self._lowest_m
+        if len(self._rest) >= s.rest_samples or timed_out:
+            rest = median(self._rest[-s.rest_samples:]) if self._rest else self._lowest_m
             blow = DetectedBlow(impact_time, speed, 0.5 * s.ram_mass_kg * speed ** 2,
                                 rest + s.contact_offset_m, contact)
             self.reset()

@@ -36,17 +36,18 @@ class EnergyModelParams:
     ram_mass_kg: float = 760.0
     gravity_mps2: float = 9.81
     piston_area_m2: float = math.pi / 4.0 * 0.140 ** 2  # A1, main cylinder bore 140 mm
-    annulus_area_m2: float = math.pi / 4.0 * (0.140 ** 2 - 0.125 ** 2)  # A2, rod 125 mm
+    annulus_area_m2: float = math.pi / 4.0 * (0.140 ** 2 - 0.056 ** 2)  # A2, rod 56 mm
     supply_pressure_pa: float = 14e6
     oil_density_kgpm3: float = 870.0
-    discharge_coefficient: float = 0.7  # Cd
-    spool_area_gradient_m: float = math.pi * 0.190 * 0.5  # w: part of the 190 mm valve port
-    spool_opening_m: float = 0.010  # main spool travel past the overlap at full opening
-    spool_overlap_m: float = 0.002
-    spool_opening_speed_mps: float = 0.5  # Eqs. 7-9 at full servo current
-    mechanical_efficiency: float = 0.95  # eta_cm
-    volumetric_efficiency: float = 0.97  # eta_cv
-    accumulator_gas_volume_m3: float = 0.3
+    # Cd as Eq. 5 writes it (no factor 2 under the root): sqrt(2) x the textbook 0.61.
+    discharge_coefficient: float = 0.61 * math.sqrt(2.0)
+    spool_area_gradient_m: float = 0.5  # w of the strike window of the 190 mm valve
+    spool_opening_m: float = 0.0265  # main spool travel past the overlap at full opening
+    spool_overlap_m: float = 0.0015
+    spool_opening_speed_mps: float = 0.5  # Eqs. 7-9: servo flow at full current / A3
+    mechanical_efficiency: float = 0.93  # eta_cm (seal friction)
+    volumetric_efficiency: float = 0.98  # eta_cv (leakage)
+    accumulator_gas_volume_m3: float = 0.2
     accumulator_polytropic_exponent: float = 1.4
     top_stop_m: float = 1.0
 

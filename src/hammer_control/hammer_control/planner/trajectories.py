@@ -87,17 +87,23 @@ def hermite(a: Knot, b: Knot, time_s: float) -> tuple[float, float]:
 class CycleLimits:
     """Kinematic limits of the reference outside the strike (the plant's capability)."""
 
-    max_speed_mps: float = 1.5  # lift and return
-    max_accel_mps2: float = 6.0
-    settle_s: float = 0.15  # hold at the lift height so the ram is at rest when the strike starts
+    max_speed_mps: float = 2.0  # lift and return
+    max_accel_mps2: float = 20.0
+    # Lowering the ram to a lift height below it is a slow fall on the strike side of the
+    # valve; the position loop overshoots it unless it is gentle.
+    max_descent_speed_mps: float = 0.5
+    max_descent_accel_mps2: float = 2.0
+    settle_s: float = 0.1  # hold at the lift height; the strike then waits for the ram to be there
     strike_lead_speed_mps: float = 14.0  # faster than the ram can fall: the valve saturates open
     strike_depth_m: float = 0.03  # how far below the workpiece top the strike reference ends
-    contact_dwell_s: float = 0.05  # stay on the workpiece before returning (impact detection)
-    impact_timeout_s: float = 0.25  # extra time after the predicted impact before a forced return
+    contact_dwell_s: float = 0.15  # rest on the workpiece after the impact (height measurement)
+    impact_timeout_s: float = 0.4  # extra time after the predicted impact before a forced return
 
     def validate(self) -> "CycleLimits":
         require_range("cycle.max_speed_mps", self.max_speed_mps, 0.05, 5.0)
         require_range("cycle.max_accel_mps2", self.max_accel_mps2, 0.1, 100.0)
+        require_range("cycle.max_descent_speed_mps", self.max_descent_speed_mps, 0.01, 5.0)
+        require_range("cycle.max_descent_accel_mps2", self.max_descent_accel_mps2, 0.01, 100.0)
         require_range("cycle.settle_s", self.settle_s, 0.0, 5.0)
         require_range("cycle.strike_lead_speed_mps", self.strike_lead_speed_mps, 0.1, 30.0)
         require_range("cycle.strike_depth_m", self.strike_depth_m, 0.0, 0.2)
@@ -118,6 +124,10 @@ def move_duration_s(distance_m: float, limits: CycleLimits) -> float:
 
 
 def move(start_m: float, end_m: float, limits: CycleLimits) -> float:
+    """Duration of a rest-to-rest move; downward moves use the gentler descent limits."""
+    if end_m < start_m:
+        d = start_m - end_m
+        return max(1.5 * d / limits.max_descent_speed_mps, math.sqrt(6.0 * d / limits.max_descent_accel_mps2))
     return move_duration_s(end_m - start_m, limits)
 
 
@@ -164,22 +174,20 @@ def strike_knots_speed(limits: CycleLimits, opening_fraction: float, impact_velo
 def blow_cycle(start_height_m: float, lift_height_m: float, workpiece_height_m: float,
                opening_fraction: float, impact_velocity_mps: float, fall_time_s: float,
                limits: CycleLimits, return_height_m: float | None = None,
-               period_s: float | None = None) -> BlowCycle:
+               strike_not_before_s: float = 0.0) -> BlowCycle:
     """Lift, settle, strike, dwell on the workpiece, return: one trajectory.
 
     The strike reference ends ``strike_depth_m`` below the workpiece top, so the position
-    loop keeps the valve open until the ram lands.  With ``period_s`` the slack is spent
-    in the settle, so blows follow one another at the requested rate.
+    loop keeps the valve open until the ram lands.  The slack of a blow rate is spent
+    in the settle: the strike starts no earlier than ``strike_not_before_s``, which is how
+    blows follow one another at the requested rate.
     """
     return_height = lift_height_m if return_height_m is None else return_height_m
     target = max(workpiece_height_m - limits.strike_depth_m, 0.0)
     b = _Builder(0.0, start_height_m)
     b.to("lift", move(start_height_m, lift_height_m, limits), lift_height_m)
-    settle = limits.settle_s
-    if period_s is not None:
-        busy = cycle_busy_time_s(start_height_m, lift_height_m, workpiece_height_m,
-                                 fall_time_s, limits, return_height)
-        settle += max(period_s - busy, 0.0)
+    # Waiting for the blow rate's next slot is done at the lift height, as a longer settle.
+    settle = max(limits.settle_s, strike_not_before_s - b.t)
     if b.t == 0.0 and settle <= 0.0:
         settle = 1e-3  # the first knot must be the start; keep the strike a separate segment
     b.to("settle", settle, lift_height_m)
@@ -235,6 +243,13 @@ def return_trajectory(from_height_m: float, to_height_m: float, limits: CycleLim
     b = _Builder(0.0, from_height_m)
     duration = move(from_height_m, to_height_m, limits)
     b.to("return", max(duration, 1e-3), to_height_m)
+    return b.build()
+
+
+def hold_trajectory(position_m: float, duration_s: float) -> RamTrajectory:
+    """Stay at ``position_m`` (on the workpiece after an impact, so the ram comes to rest)."""
+    b = _Builder(0.0, position_m)
+    b.to("hold", max(duration_s, 1e-3), position_m)
     return b.build()
 
 

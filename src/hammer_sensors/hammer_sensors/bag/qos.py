@@ -8,7 +8,7 @@ the rmw "infinite" duration, as rosbag2 on Jazzy writes it).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Any, Iterable, Mapping, Sequence
 
 import yaml
@@ -121,8 +121,7 @@ def playback_qos(offered: Iterable[QosSpec], depth: int = PLAY_DEPTH) -> QosSpec
     offered = list(offered)
     if not offered:
         return QosSpec(depth=depth)
-    adapted = subscription_qos(offered, depth)
-    return replace(adapted)
+    return subscription_qos(offered, depth)
 
 
 _OVERRIDE_KEYS = {

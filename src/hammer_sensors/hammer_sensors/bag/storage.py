@@ -223,6 +223,11 @@ class BagWriter:
             self._file_end = timestamp_ns
         self._file_messages += 1
 
+    def counts(self) -> dict[str, int]:
+        """Messages written so far per topic."""
+        current = self._file_counts if self._writer is not None else [0] * len(self.topics)
+        return {t.name: t.count + c for t, c in zip(self.topics, current)}
+
     def split(self) -> None:
         """Close the current file and continue in a new one."""
         if self._writer is None:

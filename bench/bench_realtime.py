@@ -1,0 +1,81 @@
+"""Realtime mode with every node in its own process: sample-to-command latency.
+
+plant_sim (realtime), sensor_driver and controller run as separate processes over DDS for
+60 s at 250 Hz and 60 s at 1 kHz.  The plant measures, for every A/D sample it publishes,
+the wall time until the valve command that answers it, and counts a deadline miss when the
+next sample is due before the answer arrived (hammer_plant.latency).  Each process runs
+under SCHED_FIFO where the machine allows it (HAMMER_RT_PRIORITY), with the garbage
+collector's start-up objects frozen.
+"""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+SRC = [ROOT / "src" / p for p in ("hammer_msgs_py", "hammer_plant", "hammer_sensors", "hammer_control")]
+DURATION_S = float(os.environ.get("HAMMER_BENCH_REALTIME_S", "60"))
+RT_PRIORITY = os.environ.get("HAMMER_RT_PRIORITY", "50")
+
+
+def _is_fifo(pid: int) -> bool:
+    # The wheels re-exec each Python process once, so look at the children too.
+    pids = [pid] + [int(c) for c in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()] \
+        if Path(f"/proc/{pid}/task/{pid}/children").exists() else [pid]
+    try:
+        return any(os.sched_getscheduler(p) == os.SCHED_FIFO for p in pids)
+    except OSError:
+        return False
+
+
+def _run(rate_hz: float, domain: int) -> dict:
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(map(str, SRC)), ROS_DOMAIN_ID=str(domain),
+               ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", HAMMER_RT_PRIORITY=RT_PRIORITY)
+    with tempfile.TemporaryDirectory() as tmp:
+        report = Path(tmp) / "latency.json"
+        period = 1.0 / rate_hz
+        procs = [
+            subprocess.Popen([sys.executable, "-m", "hammer_sensors.driver_node", "--ros-args"], env=env),
+            subprocess.Popen([sys.executable, "-m", "hammer_control.controller_node", "--ros-args",
+                              "-p", "mode:=fuzzy_pid", "-p", f"dt_s:={period}"], env=env),
+        ]
+        time.sleep(3.0)  # the controller and driver are up before the plant starts sampling
+        plant = subprocess.Popen(
+            [sys.executable, "-m", "hammer_plant.plant_node", "--ros-args", "-p", "mode:=realtime",
+             "-p", f"sample_rate_hz:={rate_hz}", "-p", f"latency_report_file:={report}",
+             "-p", f"latency_warmup_s:=3.0"], env=env)
+        procs.append(plant)
+        try:
+            time.sleep(4.0)
+            fifo = sum(1 for p in procs if _is_fifo(p.pid))
+            time.sleep(DURATION_S - 1.0)
+        finally:
+            for p in reversed(procs):
+                p.terminate()
+            for p in procs:
+                try:
+                    p.wait(timeout=15)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+        if not report.exists():
+            raise RuntimeError(f"plant_sim wrote no latency report at {rate_hz} Hz")
+        data = json.loads(report.read_text())
+    data["rate_hz"] = rate_hz
+    data["processes_under_sched_fifo"] = fifo
+    data["duration_s"] = DURATION_S
+    data["rt_priority"] = int(RT_PRIORITY)
+    return data
+
+
+def bench_realtime() -> dict:
+    base = 100 + os.getpid() % 100  # a domain of its own, away from the tests' 10-99
+    return {"realtime_250hz": _run(250.0, base % 230), "realtime_1khz": _run(1000.0, (base + 1) % 230)}
+
+
+if __name__ == "__main__":
+    print(json.dumps(bench_realtime(), indent=2))

@@ -1,0 +1,108 @@
+"""``cellctl``: drive a running cell from a terminal without the ros2 CLI.
+
+    cellctl arm | disarm | estop | reset      controller services
+    cellctl strike | stop                     planner services
+    cellctl status                            one controller status sample and the diagnostics
+"""
+from __future__ import annotations
+
+import sys
+import time
+
+from hammer_msgs_py import ContractError, Services, Topics
+from hammer_msgs_py.runtime import parse_args
+
+COMMANDS = {
+    "arm": (Services.ARM, True),
+    "disarm": (Services.ARM, False),
+    "estop": (Services.ESTOP, None),
+    "reset": (Services.RESET, None),
+    "strike": (Services.STRIKE, None),
+    "stop": (Services.STOP, None),
+}
+
+
+def _add_arguments(parser) -> None:
+    parser.add_argument("command", choices=[*COMMANDS, "status"])
+    parser.add_argument("--timeout-s", type=float, default=10.0,
+                        help="how long to wait for the service or topic (default 10 s)")
+
+
+def _wait(executor, predicate, timeout_s: float) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while not predicate() and time.monotonic() < deadline:
+        executor.spin_once(timeout_sec=0.05)
+    return predicate()
+
+
+def call(node, executor, command: str, timeout_s: float) -> tuple[bool, str]:
+    from std_srvs.srv import SetBool, Trigger
+
+    name, value = COMMANDS[command]
+    srv_type = SetBool if value is not None else Trigger
+    client = node.create_client(srv_type, name)
+    if not _wait(executor, client.service_is_ready, timeout_s):
+        return False, f"service {name} not available (is the cell running on this ROS_DOMAIN_ID?)"
+    request = SetBool.Request(data=value) if value is not None else Trigger.Request()
+    future = client.call_async(request)
+    if not _wait(executor, future.done, timeout_s):
+        return False, f"no response from {name}"
+    result = future.result()
+    return bool(result.success), result.message
+
+
+def status(node, executor, timeout_s: float) -> tuple[bool, str]:
+    from diagnostic_msgs.msg import DiagnosticArray
+    from std_msgs.msg import Float64MultiArray
+
+    from hammer_msgs_py.adapters import ControllerStatus
+    from hammer_msgs_py.qos import DIAGNOSTICS_QOS, SAMPLE_QOS
+
+    got: dict = {}
+    node.create_subscription(Float64MultiArray, Topics.CONTROLLER_STATUS,
+                             lambda m: got.setdefault("status", m), SAMPLE_QOS)
+    node.create_subscription(DiagnosticArray, Topics.DIAGNOSTICS,
+                             lambda m: got.setdefault("diag", {}).update(
+                                 {s.name: s for s in m.status}), DIAGNOSTICS_QOS)
+    _wait(executor, lambda: "status" in got, timeout_s)
+    _wait(executor, lambda: False, min(timeout_s, 1.5))  # a diagnostics period
+    lines = []
+    if "status" in got:
+        try:
+            s = ControllerStatus.from_msg(got["status"])
+            lines.append(f"controller: mode {s.mode}, armed {s.armed}, estop {s.estop_latched}, "
+                         f"reference {s.reference_m:.4f} m, ram {s.measured_m:.4f} m, "
+                         f"valve {s.output_ma:.2f} mA")
+        except ContractError as err:
+            lines.append(f"controller status refused: {err}")
+    for name, st in sorted(got.get("diag", {}).items()):
+        level = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}.get(st.level[0] if isinstance(st.level, bytes) else st.level, "?")
+        lines.append(f"{name}: {level} {st.message}")
+    return bool(lines), "\n".join(lines) or "no status or diagnostics received"
+
+
+def main(argv=None) -> int:
+    args, argv = parse_args("cellctl", __doc__.strip().splitlines()[0], argv, _add_arguments)
+    import rclpy
+
+    from hammer_msgs_py.runtime import make_executor
+
+    rclpy.init(args=argv)
+    node = rclpy.create_node("cellctl")
+    executor = make_executor()
+    executor.add_node(node)
+    try:
+        if args.command == "status":
+            ok, text = status(node, executor, args.timeout_s)
+        else:
+            ok, text = call(node, executor, args.command, args.timeout_s)
+        print(f"{args.command}: {'ok' if ok else 'failed'}{': ' + text if text else ''}")
+        return 0 if ok else 1
+    finally:
+        executor.remove_node(node)
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

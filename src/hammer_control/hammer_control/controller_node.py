@@ -1,0 +1,251 @@
+"""controller: TC / PID / fuzzy-PID ram position control on the ROS graph (thin shell).
+
+Subscribes /hammer/state and /hammer/reference; publishes exactly one valve command
+per state message (lockstep depends on it) and the labelled controller status.
+Services arm (SetBool), estop (Trigger, latched) and reset (Trigger). A timer at the
+sample period on the node clock (sim time in simulation) runs the state watchdog.
+The control law lives in controllers.py, the reference in reference.py, the safety
+logic in safety.py; this module only wires them to ROS.
+"""
+from __future__ import annotations
+
+import sys
+from dataclasses import fields
+
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64, Float64MultiArray
+from std_srvs.srv import SetBool, Trigger
+from trajectory_msgs.msg import JointTrajectory
+
+from hammer_msgs_py import labelled
+from hammer_msgs_py.adapters import (ControllerStatus, HammerState, ReferenceTrajectory,
+                                     SERVO_POSITION_RANGE_M, RAM_POSITION_RANGE_M)
+from hammer_msgs_py.diagnostics import ERROR, OK, WARN, DiagnosticReport
+from hammer_msgs_py.errors import ContractError
+from hammer_msgs_py.names import (CONTROLLER_MODES, SAFE_VALVE_CURRENT_MA, Nodes, Services,
+                                  Topics)
+from hammer_msgs_py.parameters import declare
+from hammer_msgs_py.params_controller import CONTROLLER_PARAMS
+from hammer_msgs_py.qos import REFERENCE_QOS, SAMPLE_QOS
+from hammer_msgs_py.runtime import attach_diagnostics, run_node
+
+from .controllers import CascadeController, ControllerConfig
+from .reference import ReferenceGenerator, TrajectoryError, TrajectoryPoint
+from .safety import ARMED, ESTOP, STALE, SafetyStateMachine
+
+_CONFIG_FIELDS = tuple(f.name for f in fields(ControllerConfig))
+_COUNTERS = ("states", "states_refused", "commands", "references_accepted",
+             "references_refused", "references_refused_not_armed", "parameters_refused",
+             "watchdog_trips", "estops", "arm_refused", "control_errors")
+
+
+def _clamp(value, bounds):
+    low, high = bounds
+    return min(max(value, low), high)
+
+
+class ControllerNode(Node):
+    def __init__(self, *, context=None, parameter_overrides=None, node_name=Nodes.CONTROLLER):
+        super().__init__(node_name, context=context, parameter_overrides=parameter_overrides)
+        self.report = DiagnosticReport(name=f"{node_name}: ram position controller")
+        for counter in _COUNTERS:
+            self.report.counters[counter] = 0
+        self.last_refusal = ""
+        values = declare(self, CONTROLLER_PARAMS, on_change=self._on_parameters)
+        config = ControllerConfig(**{k: values[k] for k in _CONFIG_FIELDS})
+        try:
+            self.core = CascadeController(config)
+        except ValueError as err:
+            raise ContractError("controller", str(config), str(err)) from None
+        self.safety = SafetyStateMachine(values["state_timeout_s"])
+        self.reference = ReferenceGenerator()
+        self.last_state = None
+        self.last_command_ma = SAFE_VALVE_CURRENT_MA
+        self._mode_index = {m: i for i, m in enumerate(CONTROLLER_MODES)}
+        self._status_labels = ControllerStatus.labels()
+        self._status_msg = labelled.encode(self._status_labels, [0.0] * len(self._status_labels))
+        self._command_msg = Float64()
+
+        self._command_pub = self.create_publisher(Float64, Topics.VALVE_COMMAND, SAMPLE_QOS)
+        self._status_pub = self.create_publisher(Float64MultiArray, Topics.CONTROLLER_STATUS,
+                                                 SAMPLE_QOS)
+        self.create_subscription(JointState, Topics.STATE, self._on_state, SAMPLE_QOS)
+        self.create_subscription(JointTrajectory, Topics.REFERENCE, self._on_reference,
+                                 REFERENCE_QOS)
+        self.create_service(SetBool, Services.ARM, self._on_arm)
+        self.create_service(Trigger, Services.ESTOP, self._on_estop)
+        self.create_service(Trigger, Services.RESET, self._on_reset)
+        self.create_timer(config.dt_s, self._on_watchdog_timer)
+        self.publish_diagnostics = attach_diagnostics(self, self._reports,
+                                                      values["diagnostics_period_s"])
+
+    # ------------------------------------------------------------------ helpers
+    def _now_s(self):
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _refuse(self, counter, reason):
+        self.report.count(counter)
+        self.last_refusal = reason
+        self.get_logger().warning(reason, throttle_duration_sec=1.0)
+
+    def _reports(self):
+        r = self.report
+        r.counters["parameters_refused"] = self.parameter_refusals["refused"]
+        r.counters["watchdog_trips"] = self.safety.watchdog_trips
+        r.counters["estops"] = self.safety.estops
+        mode = self.safety.mode
+        level = OK if mode == ARMED else ERROR if mode in (ESTOP, STALE) else WARN
+        message = self.safety.reason
+        if self.last_refusal and level == OK:
+            level, message = WARN, f"{message}; last refusal: {self.last_refusal}"
+        r.set(level, message)
+        r.values["safety"] = mode
+        r.values["mode"] = self.core.mode
+        r.values["last_refusal"] = self.last_refusal
+        return [r]
+
+    # ------------------------------------------------------------------ parameters
+    def _on_parameters(self, accepted):
+        changes = {k: v for k, v in accepted.items() if k in _CONFIG_FIELDS}
+        if "state_timeout_s" in accepted:
+            self.safety.state_timeout_s = float(accepted["state_timeout_s"])
+        if changes:
+            try:
+                self.core.reconfigure(**changes)
+            except ValueError as err:
+                return str(err)
+        return None
+
+    # ------------------------------------------------------------------ the sample
+    def _on_state(self, msg):
+        try:
+            state = HammerState.from_msg(msg)
+        except ContractError as err:
+            # Answer anyway (lockstep waits for one command per state), with the safe
+            # current: a sample we cannot trust must not drive the valve.
+            self._refuse("states_refused", f"state refused: {err}")
+            self._publish(SAFE_VALVE_CURRENT_MA, None)
+            return
+        now = self._now_s()
+        self.report.count("states")
+        self.safety.on_state(now)
+        self.last_state = state
+        current = SAFE_VALVE_CURRENT_MA
+        if self.safety.armed:
+            t = state.sample_time_s
+            try:
+                ref_m, ref_vel = self.reference.sample(t)
+                current = self.core.step(ref_m, ref_vel, state.ram_position_m,
+                                         state.servo_position_m)
+                self.reference.advance(t)
+            except (TrajectoryError, ValueError) as err:   # never expected; fail safe
+                self.safety.arm(False, now)
+                self._refuse("control_errors", f"control step failed, disarmed: {err}")
+                current = SAFE_VALVE_CURRENT_MA
+        self._publish(current, state)
+
+    def _publish(self, current_ma, state):
+        self.last_command_ma = current_ma
+        self._command_msg.data = float(current_ma)
+        self._command_pub.publish(self._command_msg)
+        self.report.count("commands")
+        out = self.core.out
+        armed = self.safety.armed
+        if state is None:
+            t, ram, servo = 0.0, 0.0, 0.0
+            if self.last_state is not None:
+                t, ram, servo = (self.last_state.sample_time_s, self.last_state.ram_position_m,
+                                 self.last_state.servo_position_m)
+        else:
+            t, ram, servo = state.sample_time_s, state.ram_position_m, state.servo_position_m
+        ref = ram + out.error_m if armed else ram
+        values = (t, _clamp(ref, RAM_POSITION_RANGE_M), ram,
+                  out.error_m if armed else 0.0, out.error_rate_mps if armed else 0.0,
+                  out.kp, out.ki, out.kd,
+                  _clamp(out.servo_setpoint_m, SERVO_POSITION_RANGE_M), servo, current_ma,
+                  self._mode_index[self.core.mode], 1.0 if armed else 0.0,
+                  1.0 if self.safety.mode == ESTOP else 0.0)
+        self._status_pub.publish(labelled.encode(self._status_labels, values, self._status_msg))
+
+    def _on_watchdog_timer(self):
+        if self.safety.check(self._now_s()):
+            self._refuse("watchdog_trips", self.safety.reason)
+            self.reference.clear()
+            # No state is arriving, so no state callback will answer: command the safe
+            # state now, once (within one sample of the trip).
+            self._publish(SAFE_VALVE_CURRENT_MA, None)
+            self.publish_diagnostics()
+
+    # ------------------------------------------------------------------ reference
+    def _on_reference(self, msg):
+        try:
+            traj = ReferenceTrajectory.from_msg(msg)
+        except ContractError as err:
+            self._refuse("references_refused", f"reference refused: {err}")
+            return
+        if not self.safety.armed:
+            self._refuse("references_refused_not_armed",
+                         f"reference refused: controller {self.safety.mode}, not armed")
+            return
+        velocities = traj.velocities_mps
+        points = [TrajectoryPoint(t, p, None if velocities is None else velocities[i])
+                  for i, (t, p) in enumerate(zip(traj.times_s, traj.positions_m))]
+        now = self.last_state.sample_time_s
+        try:
+            self.reference.set_trajectory(traj.start_time_s, points, now_s=now,
+                                          measured_m=self.last_state.ram_position_m)
+        except TrajectoryError as err:
+            self._refuse("references_refused", f"reference refused: {err}")
+            return
+        self.report.count("references_accepted")
+
+    # ------------------------------------------------------------------ services
+    def _hold_here(self):
+        state = self.last_state
+        self.core.reset()   # fresh law at zero error: spool centred = hold
+        self.reference.clear()
+        self.reference.hold(state.ram_position_m, state.sample_time_s)
+
+    def _on_arm(self, request, response):
+        if request.data and self.safety.armed:
+            ok, message = True, "already armed"     # idempotent: no reset of the law
+        elif request.data:
+            ok, message = self.safety.arm(True, self._now_s())
+            if ok:
+                self._hold_here()
+            else:
+                self._refuse("arm_refused", f"arm refused: {message}")
+        else:
+            ok, message = self.safety.arm(False, self._now_s())
+            self.reference.clear()
+        response.success, response.message = ok, message
+        self.publish_diagnostics()
+        return response
+
+    def _on_estop(self, request, response):
+        response.success, response.message = self.safety.estop()
+        self.reference.clear()
+        self.get_logger().error("estop latched")
+        self.publish_diagnostics()
+        return response
+
+    def _on_reset(self, request, response):
+        ok, message = self.safety.reset(self._now_s())
+        if ok and not self.safety.armed:
+            self.core.reset()
+            self.reference.clear()
+        response.success, response.message = ok, message
+        self.publish_diagnostics()
+        return response
+
+
+def main(argv=None):
+    return run_node(lambda args: ControllerNode(), prog="controller",
+                    description="Ram position controller (TC, PID, fuzzy-PID) of the forging "
+                                "hammer: /hammer/state + /hammer/reference -> valve command.",
+                    argv=argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

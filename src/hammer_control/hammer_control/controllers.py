@@ -1,0 +1,265 @@
+"""TC, PID and fuzzy-PID ram-position control behind one interface (no ROS).
+
+Structure (docs/CONTROL.md has the block diagram):
+
+    reference r, r_dot ->  [outer law: TC | PID | fuzzy-PID]  -> servo setpoint x_sp (m)
+    x_sp, servo x_s    ->  [inner servo loop: P, clamp]       -> valve current (mA)
+
+The servo cylinder is the pilot spool of the main valve: x_s > 0 connects the
+upper chamber to the accumulator (strike, ram down), x_s < 0 to tank (return,
+ram up), |x_s| within the overlap holds. So the ram height falls when x_s rises:
+the outer law's output is negated on its way to the servo setpoint.
+
+- TC: the operator's lever, automated without ram feedback. The lever set the
+  main spool opening, so TC commands the spool for the ram velocity the pass
+  asks for (r_dot plus a dead-reckoned approach to r), through the nominal static
+  valve characteristic; the ram sensor is never read. Only the inner servo
+  loop (the lever's own position) is closed.
+- PID: Eq. 11 on e = r - y (m) with the paper's kp 100, ki 200, kd -5; its output
+  u is in millimetres of servo (spool) position (pid_output_unit_m = 1e-3), so
+  kp = 100 means 0.1 m of spool per m of ram error.
+- fuzzy-PID: the same PID whose gains are k = k' + delta_k every sample (Eq. 14),
+  delta_k from the compiled rule surface of (e, ec).
+"""
+
+import math
+from dataclasses import dataclass, fields, replace
+
+from .fuzzy import FuzzyGainTuner
+from .pid import PID
+
+MODES = ("tc", "pid", "fuzzy_pid")
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """Every setting of the control law. Units in the names; ranges in `validate`."""
+
+    mode: str = "fuzzy_pid"
+    dt_s: float = 0.004
+    # Outer PID, the paper's gains; output unit = pid_output_unit_m of servo position.
+    kp: float = 100.0
+    ki: float = 200.0
+    kd: float = -5.0
+    pid_output_unit_m: float = 1.0e-3
+    derivative_tau_s: float = 0.02
+    # Fuzzy tuner: quantisation onto [-3, 3] and output scale factors (gain units).
+    quant_e_per_m: float = 200.0       # +-15 mm of error spans the universe
+    quant_ec_s_per_m: float = 40.0     # +-0.075 m/s of error rate spans the universe
+    scale_kp: float = 25.0             # kp = 100 +- 6.8
+    scale_ki: float = 200.0            # ki = 200 +- 54
+    scale_kd: float = 3.0              # kd = -5 +- 8.1
+    # Spool setpoint limit (inside the +-30 mm servo stroke) and overlap compensation.
+    servo_setpoint_limit_m: float = 0.0075
+    overlap_compensation_m: float = 0.0015
+    overlap_smoothing_m: float = 0.0005
+    # Inner servo loop: proportional, current clamp.
+    servo_kp_ma_per_m: float = 2000.0
+    valve_limit_ma: float = 20.0
+    # TC: nominal valve characteristic (spool opening beyond the overlap per ram speed).
+    tc_spool_per_speed_down_s: float = 0.0163
+    tc_spool_per_speed_up_s: float = 0.0072
+    tc_overlap_m: float = 0.0015
+    tc_approach_time_s: float = 0.1
+    tc_max_speed_mps: float = 2.0
+
+    RANGES = {
+        "dt_s": (1e-4, 0.1),
+        "kp": (-1e4, 1e4), "ki": (-1e5, 1e5), "kd": (-1e3, 1e3),
+        "pid_output_unit_m": (1e-6, 1.0),
+        "derivative_tau_s": (0.0, 1.0),
+        "quant_e_per_m": (0.0, 1e5), "quant_ec_s_per_m": (0.0, 1e5),
+        "scale_kp": (0.0, 1e5), "scale_ki": (0.0, 1e5), "scale_kd": (0.0, 1e4),
+        "servo_setpoint_limit_m": (1e-4, 0.030),
+        "overlap_compensation_m": (0.0, 0.01),
+        "overlap_smoothing_m": (1e-5, 0.01),
+        "servo_kp_ma_per_m": (0.0, 1e6),
+        "valve_limit_ma": (0.1, 20.0),
+        "tc_spool_per_speed_down_s": (0.0, 0.1), "tc_spool_per_speed_up_s": (0.0, 0.1),
+        "tc_overlap_m": (0.0, 0.01), "tc_approach_time_s": (0.004, 10.0),
+        "tc_max_speed_mps": (0.0, 10.0),
+    }
+
+    def validate(self):
+        """Raise ValueError naming the first bad field."""
+        if self.mode not in MODES:
+            raise ValueError(f"mode '{self.mode}' not one of {MODES}")
+        for f in fields(self):
+            if f.name == "mode":
+                continue
+            v = getattr(self, f.name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise ValueError(f"{f.name}={v!r} must be a finite number")
+            lo, hi = self.RANGES[f.name]
+            if not lo <= v <= hi:
+                raise ValueError(f"{f.name}={v} outside [{lo}, {hi}]")
+        return self
+
+
+@dataclass
+class ControlOutput:
+    """What one step decided (for the status message)."""
+    current_ma: float = 0.0
+    servo_setpoint_m: float = 0.0
+    error_m: float = 0.0
+    error_rate_mps: float = 0.0
+    kp: float = 0.0
+    ki: float = 0.0
+    kd: float = 0.0
+
+
+class CascadeController:
+    """Outer law (mode) -> servo setpoint -> inner servo loop -> valve current."""
+
+    def __init__(self, config=ControllerConfig(), tuner_surface=None):
+        config.validate()
+        self.config = config
+        self.pid = PID(config.kp, config.ki, config.kd, config.dt_s,
+                       -config.servo_setpoint_limit_m / config.pid_output_unit_m,
+                       config.servo_setpoint_limit_m / config.pid_output_unit_m,
+                       config.derivative_tau_s)
+        self.tuner = FuzzyGainTuner(config.quant_e_per_m, config.quant_ec_s_per_m,
+                                    config.scale_kp, config.scale_ki, config.scale_kd,
+                                    surface=tuner_surface)
+        self.out = ControlOutput()
+        self._tc_model_m = None
+        self._prev_error = None
+        self._ec = 0.0
+        self._bump_from = None       # servo setpoint to continue from after a switch
+        self.reset()
+
+    # -- configuration -------------------------------------------------------------
+    @property
+    def mode(self):
+        return self.config.mode
+
+    def reconfigure(self, **changes):
+        """Apply new settings (validated first: on error nothing changes), bumplessly."""
+        new = replace(self.config, **changes).validate()
+        old = self.config
+        self.config = new
+        lim = new.servo_setpoint_limit_m / new.pid_output_unit_m
+        # Keep the PID output continuous across a change of output unit.
+        scale = old.pid_output_unit_m / new.pid_output_unit_m
+        self.pid.integral *= scale
+        self.pid.last_output *= scale
+        self.pid.out_min, self.pid.out_max = -lim, lim
+        self.pid.dt_s = new.dt_s
+        self.pid.derivative_tau_s = new.derivative_tau_s
+        self.pid.set_gains(new.kp, new.ki, new.kd)
+        self.tuner.configure(new.quant_e_per_m, new.quant_ec_s_per_m,
+                             new.scale_kp, new.scale_ki, new.scale_kd)
+        if new.mode != old.mode:
+            self._bump_from = self.out.servo_setpoint_m
+            self._tc_model_m = None     # TC restarts its dead reckoning at the ram
+        return new
+
+    def reset(self, servo_setpoint_m=None):
+        """Restart the law. With servo_setpoint_m the next setpoint continues from it
+        (bumpless takeover); without, the PID starts fresh (integral 0, spool centred
+        at zero error)."""
+        self.pid.reset()
+        self._prev_error = None
+        self._ec = 0.0
+        self._tc_model_m = None
+        self._bump_from = None if servo_setpoint_m is None else float(servo_setpoint_m)
+        self.out = ControlOutput(servo_setpoint_m=0.0 if servo_setpoint_m is None
+                                 else float(servo_setpoint_m))
+
+    # -- overlap compensation -----------------------------------------------------------
+    def _compensate(self, sp):
+        """Add the valve's closed band to a spool command, linear through zero within
+        +-overlap_smoothing_m so sensor noise around e = 0 does not flip the spool
+        across the whole band."""
+        c = self.config
+        comp = c.overlap_compensation_m
+        if comp <= 0.0:
+            return sp
+        band = c.overlap_smoothing_m
+        if sp > band:
+            return sp + comp
+        if sp < -band:
+            return sp - comp
+        return sp * (1.0 + comp / band)
+
+    def _uncompensate(self, sp):
+        """Inverse of _compensate (for bumpless transfer)."""
+        c = self.config
+        comp = c.overlap_compensation_m
+        if comp <= 0.0:
+            return sp
+        band = c.overlap_smoothing_m
+        edge = band + comp
+        if sp > edge:
+            return sp - comp
+        if sp < -edge:
+            return sp + comp
+        return sp / (1.0 + comp / band)
+
+    # -- the laws --------------------------------------------------------------------
+    def _tc_setpoint(self, ref_m, ref_vel_mps, ram_m):
+        c = self.config
+        if self._tc_model_m is None:
+            # Dead reckoning starts where the ram is when TC takes over (the operator
+            # sees the ram before he moves the lever); afterwards it is never read.
+            self._tc_model_m = ram_m
+        v = ref_vel_mps + (ref_m - self._tc_model_m) / c.tc_approach_time_s
+        # Plan no faster than the lever reaches within the spool limit, or the dead
+        # reckoning would run ahead of the ram.
+        reach = max(c.servo_setpoint_limit_m - c.tc_overlap_m, 0.0)
+        v_down = c.tc_max_speed_mps if c.tc_spool_per_speed_down_s <= 0.0 else \
+            min(c.tc_max_speed_mps, reach / c.tc_spool_per_speed_down_s)
+        v_up = c.tc_max_speed_mps if c.tc_spool_per_speed_up_s <= 0.0 else \
+            min(c.tc_max_speed_mps, reach / c.tc_spool_per_speed_up_s)
+        v = min(max(v, -v_down), v_up)
+        self._tc_model_m += v * c.dt_s
+        if v < 0.0:     # down: strike side, positive spool
+            return c.tc_overlap_m - v * c.tc_spool_per_speed_down_s
+        if v > 0.0:
+            return -c.tc_overlap_m - v * c.tc_spool_per_speed_up_s
+        return 0.0
+
+    def step(self, ref_m, ref_vel_mps, ram_m, servo_m):
+        """One control period; returns the valve current (mA)."""
+        c = self.config
+        out = self.out
+        error = ref_m - ram_m
+        if self._prev_error is None:
+            raw_rate = 0.0
+        else:
+            raw_rate = (error - self._prev_error) / c.dt_s
+        self._prev_error = error
+        tau = c.derivative_tau_s
+        self._ec += (raw_rate - self._ec) * (c.dt_s / (tau + c.dt_s)) if tau > 0 else \
+            raw_rate - self._ec
+        lim = c.servo_setpoint_limit_m
+        if c.mode == "tc":
+            sp = self._tc_setpoint(ref_m, ref_vel_mps, ram_m)
+            gains = (0.0, 0.0, 0.0)
+            self._bump_from = None
+        else:
+            if c.mode == "fuzzy_pid":
+                d_kp, d_ki, d_kd = self.tuner.increments(error, self._ec)
+            else:
+                d_kp = d_ki = d_kd = 0.0
+            if self._bump_from is not None:
+                # Bumpless: the PID, with this sample's gains, continues from the last
+                # servo setpoint.
+                pid = self.pid
+                pid.last_gains = (pid.kp + d_kp, pid.ki + d_ki, pid.kd + d_kd)
+                pid.track(-self._uncompensate(self._bump_from) / c.pid_output_unit_m, error)
+                self._bump_from = None
+            u = self.pid.step(error, d_kp, d_ki, d_kd)
+            sp = -u * c.pid_output_unit_m
+            sp = self._compensate(sp)
+            gains = self.pid.last_gains
+        sp = min(max(sp, -lim), lim)
+        current = c.servo_kp_ma_per_m * (sp - servo_m)
+        vl = c.valve_limit_ma
+        current = min(max(current, -vl), vl)
+        out.current_ma = current
+        out.servo_setpoint_m = sp
+        out.error_m = error
+        out.error_rate_mps = self._ec
+        out.kp, out.ki, out.kd = gains
+        return current

@@ -1,0 +1,142 @@
+"""Lockstep closed loop without ROS: plant core + cascade controller + planner core, 250 Hz.
+
+Used by the evaluation command and the closed-loop tests.  Each sample: the plant's
+state goes to the planner program (which may publish a trajectory), the controller
+samples the reference and computes the valve current, the plant advances one period.
+The planner sees the ram position and velocity; the delivered energy the evaluation
+scores is the plant's own kinetic energy at impact, never the planner's estimate.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+from hammer_control.controllers import CascadeController, ControllerConfig
+from hammer_control.reference import ReferenceGenerator, TrajectoryPoint
+from hammer_plant.model import HammerPlant
+from hammer_plant.params import PlantParams
+
+from .programs import BlowProgram, BlowRecord, ProgramEvent, StateSample, TimedTrajectory
+
+SAMPLE_PERIOD_S = 0.004
+# Strikes need the whole main-valve window: the controller's spool setpoint limit must
+# allow the full servo stroke (a smaller limit, good for slow tracking, keeps the spool
+# in the metering notch and caps the strike at a fraction of a metre per second).
+FORGING_SERVO_SETPOINT_LIMIT_M = 0.028
+
+
+def forging_controller_config(**changes) -> ControllerConfig:
+    """The cascade controller's default law with the spool limit a strike needs."""
+    return replace(ControllerConfig(), servo_setpoint_limit_m=FORGING_SERVO_SETPOINT_LIMIT_M,
+                   **changes).validate()
+
+
+@dataclass
+class BlowOutcome:
+    """One planner blow with the plant's truth beside the planner's estimate."""
+
+    record: BlowRecord
+    true_energy_j: float
+    true_workpiece_height_m: float  # when the blow was reported
+
+
+@dataclass
+class RunResult:
+    outcomes: list[BlowOutcome] = field(default_factory=list)
+    finished: bool = False
+    message: str = ""
+    end_time_s: float = 0.0
+    final_workpiece_height_m: float = 0.0
+
+
+class ClosedLoop:
+    def __init__(self, plant_params: PlantParams | None = None, ram_height_m: float = 0.9,
+                 workpiece_height_m: float = 0.18, controller: ControllerConfig | None = None,
+                 seed: int = 0, measured: bool = False) -> None:
+        self.plant = HammerPlant(plant_params or PlantParams(), seed=seed)
+        self.plant.reset(ram_height_m=ram_height_m, workpiece_height_m=workpiece_height_m)
+        self.controller = CascadeController(controller or forging_controller_config())
+        self.reference = ReferenceGenerator()
+        self.reference.hold(ram_height_m, 0.0)
+        self._first_impacts: list[float] = []
+        self._seen_blows = 0
+        # measured: the state comes from the A/D volts through the sensor driver's core
+        # (calibration, filter, health), as on the cell; otherwise the plant's truth.
+        self._driver = None
+        self._sequence = 0
+        if measured:
+            from hammer_sensors.driver_core import DriverCore, config_from_params, default_params
+
+            self._driver = DriverCore(config_from_params(default_params()))
+        self._state = (ram_height_m, 0.0, 0.0)
+        self._measure()
+
+    def _measure(self) -> None:
+        truth = self.plant.truth
+        if self._driver is None:
+            self._state = (truth.ram_height_m, truth.ram_velocity_mps, truth.servo_position_m)
+            return
+        ram_v, servo_v = self.plant.sensor_volts()
+        self._sequence += 1
+        estimate = self._driver.process(truth.time_s, truth.time_s, self._sequence, ram_v, servo_v)
+        if estimate is not None:  # a withheld state: the loop keeps the last one
+            self._state = (estimate.ram_position_m, estimate.ram_velocity_mps, estimate.servo_position_m)
+
+    def sample(self) -> StateSample:
+        ram_m, ram_mps, _ = self._state
+        return StateSample(self.plant.truth.time_s, ram_m, ram_mps)
+
+    def apply(self, trajectory: TimedTrajectory) -> None:
+        times, positions, velocities = trajectory.trajectory.arrays()
+        points = [TrajectoryPoint(t, p, v) for t, p, v in zip(times, positions, velocities)]
+        now = self.plant.truth.time_s
+        self.reference.set_trajectory(trajectory.start_time_s, points, now, self._state[0])
+
+    def step(self) -> None:
+        truth = self.plant.truth
+        now = truth.time_s
+        ref, ref_vel = self.reference.sample(now)
+        self.reference.advance(now)
+        ram_m, _, servo_m = self._state
+        current = self.controller.step(ref, ref_vel, ram_m, servo_m)
+        self.plant.step(current, SAMPLE_PERIOD_S)
+        self._measure()
+        after = self.plant.truth
+        if after.blow_count > self._seen_blows:
+            self._seen_blows = after.blow_count
+            self._first_impacts.append(after.last_blow_energy_j)
+
+    def take_impacts(self) -> list[float]:
+        """Plant-counted impacts since the last call (the first is the blow, others rebounds)."""
+        impacts, self._first_impacts = self._first_impacts, []
+        return impacts
+
+
+def run_program(loop: ClosedLoop, program: BlowProgram, max_time_s: float = 120.0,
+                on_event=None) -> RunResult:
+    """Run ``program`` on ``loop`` until it finishes or ``max_time_s`` of plant time."""
+    result = RunResult()
+    event = program.start(loop.sample())
+
+    def handle(ev: ProgramEvent) -> None:
+        if ev.trajectory is not None:
+            loop.apply(ev.trajectory)
+        if ev.blow is not None:
+            # The report comes after the contact: the plastic deformation is over, and
+            # the first impact since the last report is this blow (later ones rebounds).
+            impacts = loop.take_impacts()
+            result.outcomes.append(BlowOutcome(ev.blow, max(impacts) if impacts else 0.0,
+                                               loop.plant.truth.workpiece_height_m))
+        if on_event is not None:
+            on_event(ev)
+
+    handle(event)
+    start = loop.plant.truth.time_s
+    while not event.finished and loop.plant.truth.time_s - start < max_time_s:
+        loop.step()
+        event = program.update(loop.sample())
+        handle(event)
+    result.finished = event.finished
+    result.message = program.message
+    result.end_time_s = loop.plant.truth.time_s
+    result.final_workpiece_height_m = loop.plant.truth.workpiece_height_m
+    return result

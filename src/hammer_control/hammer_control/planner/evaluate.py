@@ -1,0 +1,269 @@
+"""Closed-loop evaluation of the planner: energy accuracy and forge-to-pass height error.
+
+    python -m hammer_control.planner.evaluate [--out results/latest] [--quick]
+
+Runs the plant core, the sensor driver core (A/D volts -> filtered state), the cascade
+controller (fuzzy-PID, the project's default, with the spool limit a strike needs) and
+the planner core in lockstep at 250 Hz, without ROS.  The same runs are repeated with the
+plant's true ram state instead of the sensor chain (``truth_state`` in the report), to
+separate what the measurement costs.
+
+1. commissioning: four blows from different heights, the energy model fitted to them and
+   saved as ``planner_calibration.yaml``;
+2. energy: for requests of 20, 40, 60, 80 and 100 % of the maximum blow energy on a fresh
+   180 mm billet, five blows each; blows 1-3 are learning, blows 4-5 are scored against
+   the plant's own kinetic energy at impact: ``energy_mae_pct``;
+3. forge to pass: 180 mm down to 150 mm, tolerance 1 mm, nominal and 30 % harder billet;
+   the error is the plant's free workpiece height against the target:
+   ``pass_height_error_mm`` (the worse of the two);
+4. the pass schedule example (config/pass_schedule_example.yaml).
+
+Writes ``planner.json`` and ``planner.md`` into ``--out``.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+from hammer_plant.params import PlantParams, with_changes
+
+from .calibration import fit_energy_model, measured_from_records, save_calibration
+from .closed_loop import ClosedLoop, run_program
+from .energy_model import invert_energy
+from .trajectories import MAX_BLOW_RATE_PER_MIN, cycle_busy_time_s
+from .learning import DeformationLearner
+from .pass_schedule import load_pass_schedule
+from .programs import BlowProgram, ContinuousBlows, ForgeToPass, PassSchedule, PlannerConfig, SingleBlow
+
+def _repository_root() -> Path:
+    """The source checkout this module lives in, else the working directory (installed)."""
+    source_root = Path(__file__).resolve().parents[4]
+    if (source_root / "src" / "hammer_control").is_dir():
+        return source_root
+    return Path.cwd()
+
+
+REPO = _repository_root()
+START_HEIGHT_M = 0.9
+BILLET_HEIGHT_M = 0.18
+LEVELS = (0.2, 0.4, 0.6, 0.8, 1.0)
+LEARNING_BLOWS = 3
+SCORED_BLOWS = 2
+EVAL_RATE_PER_MIN = 40.0
+MEASURED = False
+# Nominal resistance of the deformation law: flow stress x contact area x height of the
+# billet the planner is told about (150 MPa, 0.02 m^2, 0.18 m); the learner corrects it.
+NOMINAL_RESISTANCE_J = 150e6 * 0.020 * BILLET_HEIGHT_M
+
+
+def commission(config: PlannerConfig, plant: PlantParams) -> tuple[PlannerConfig, dict]:
+    """Four blows from different heights on one billet, then the fit."""
+    loop = ClosedLoop(plant, ram_height_m=START_HEIGHT_M, workpiece_height_m=BILLET_HEIGHT_M, measured=MEASURED)
+    records = []
+    height = BILLET_HEIGHT_M
+    top = config.max_energy_j(height)
+    for fraction in (0.2, 0.45, 0.7, 0.9):
+        program = BlowProgram(config, SingleBlow(fraction * top), height)
+        result = run_program(loop, program, max_time_s=10.0)
+        records += [o.record for o in result.outcomes]
+        height = program.workpiece_height_m
+    fit = fit_energy_model(config.model, measured_from_records(records))
+    return replace(config, model=fit.params), {
+        "blows": fit.blow_count, "fitted": {k: getattr(fit.params, k) for k in fit.fitted},
+        "rms_error_pct": fit.rms_error_pct, "max_error_pct": fit.max_error_pct, "result": fit}
+
+
+def energy_accuracy(config: PlannerConfig, plant: PlantParams, levels=LEVELS) -> dict:
+    top = config.max_energy_j(BILLET_HEIGHT_M)
+    rows = []
+    for level in levels:
+        requested = level * top * 0.999  # just inside the limit the request check enforces
+        loop = ClosedLoop(plant, ram_height_m=START_HEIGHT_M, workpiece_height_m=BILLET_HEIGHT_M, measured=MEASURED)
+        policy = ContinuousBlows(requested, EVAL_RATE_PER_MIN, LEARNING_BLOWS + SCORED_BLOWS)
+        result = run_program(loop, BlowProgram(config, policy, BILLET_HEIGHT_M), max_time_s=30.0)
+        delivered = [o.true_energy_j for o in result.outcomes]
+        errors = [100.0 * (e - requested) / requested for e in delivered]
+        rows.append({"level_pct": 100.0 * level, "requested_j": requested, "delivered_j": delivered,
+                     "error_pct": errors,
+                     "estimate_error_pct": [100.0 * (o.record.delivered_energy_j - o.true_energy_j) / o.true_energy_j
+                                            for o in result.outcomes]})
+    scored = [abs(e) for row in rows for e in row["error_pct"][LEARNING_BLOWS:]]
+    first = [abs(row["error_pct"][0]) for row in rows]
+    return {"energy_mae_pct": sum(scored) / len(scored), "first_blow_mae_pct": sum(first) / len(first),
+            "max_energy_j": top, "min_energy_j": config.min_energy_j(BILLET_HEIGHT_M),
+            "max_rate_per_min": {f"{100 * level:.0f}": max_rate_per_min(config, level * top * 0.999)
+                                 for level in levels},
+            "levels": rows}
+
+
+def max_rate_per_min(config: PlannerConfig, energy_j: float) -> float:
+    """The fastest continuous rate the cycle allows for blows of ``energy_j`` on the billet."""
+    setpoint = invert_energy(config.model, energy_j, BILLET_HEIGHT_M, config.strike, config.supply_pressure_pa)
+    busy = cycle_busy_time_s(setpoint.lift_height_m, setpoint.lift_height_m, BILLET_HEIGHT_M,
+                             setpoint.prediction.fall_time_s, config.cycle, setpoint.lift_height_m)
+    return min(60.0 / busy, MAX_BLOW_RATE_PER_MIN)
+
+
+RATE_RUNS = ((0.2, 80.0), (0.4, 60.0), (0.8, 40.0))  # (fraction of max energy, requested rate)
+
+
+def blow_rate(config: PlannerConfig, plant: PlantParams, runs=RATE_RUNS, blows: int = 8) -> list[dict]:
+    """Requested against achieved rate of continuous blows (the mean interval after the first)."""
+    top = config.max_energy_j(BILLET_HEIGHT_M)
+    rows = []
+    for fraction, rate in runs:
+        loop = ClosedLoop(plant, ram_height_m=START_HEIGHT_M, workpiece_height_m=BILLET_HEIGHT_M, measured=MEASURED)
+        program = BlowProgram(config, ContinuousBlows(fraction * top, rate, blows), BILLET_HEIGHT_M)
+        result = run_program(loop, program, max_time_s=60.0)
+        times = [o.record.time_s for o in result.outcomes]
+        interval = (times[-1] - times[1]) / (len(times) - 2)
+        rows.append({"level_pct": 100.0 * fraction, "requested_rate_per_min": rate,
+                     "achieved_rate_per_min": 60.0 / interval, "late_strikes": program.late_strikes,
+                     "blows": len(times)})
+    return rows
+
+
+def forge_to_pass(config: PlannerConfig, plant: PlantParams, target_m: float = 0.150,
+                  tolerance_m: float = 0.001) -> dict:
+    loop = ClosedLoop(plant, ram_height_m=START_HEIGHT_M, workpiece_height_m=BILLET_HEIGHT_M, measured=MEASURED)
+    policy = ForgeToPass(target_m, DeformationLearner(NOMINAL_RESISTANCE_J), tolerance_m=tolerance_m)
+    program = BlowProgram(config, policy, BILLET_HEIGHT_M)
+    result = run_program(loop, program, max_time_s=120.0)
+    return {"target_m": target_m, "final_height_m": result.final_workpiece_height_m,
+            "error_mm": 1e3 * (result.final_workpiece_height_m - target_m), "blows": len(result.outcomes),
+            "energies_j": [o.true_energy_j for o in result.outcomes], "outcome": program.message,
+            "learned_resistance_j": policy.deformation.resistance_j}
+
+
+def pass_schedule(config: PlannerConfig, plant: PlantParams, path: Path) -> dict:
+    schedule = load_pass_schedule(path)
+    loop = ClosedLoop(plant, ram_height_m=START_HEIGHT_M, workpiece_height_m=schedule.workpiece_height_m,
+                      measured=MEASURED)
+    policy = PassSchedule(schedule.passes, DeformationLearner(NOMINAL_RESISTANCE_J))
+    program = BlowProgram(config, policy, schedule.workpiece_height_m)
+    heights = []
+
+    def watch(event):
+        if event.blow is not None and (not heights or heights[-1][0] != event.blow.pass_index):
+            heights.append((event.blow.pass_index, None))
+
+    result = run_program(loop, program, max_time_s=300.0, on_event=watch)
+    return {"file": str(path.relative_to(REPO)) if path.is_relative_to(REPO) else str(path),
+            "final_height_m": result.final_workpiece_height_m,
+            "last_target_m": schedule.passes[-1].target_height_m,
+            "error_mm": 1e3 * (result.final_workpiece_height_m - schedule.passes[-1].target_height_m),
+            "blows": len(result.outcomes), "outcome": program.message, "finished": result.finished}
+
+
+def summary_markdown(report: dict) -> str:
+    e, c = report["energy"], report["commissioning"]
+    lines = [
+        "# Planner closed-loop evaluation",
+        "",
+        "Regenerate with `python -m hammer_control.planner.evaluate` (plant core, sensor driver core,",
+        "fuzzy-PID cascade controller and planner core in lockstep at 250 Hz; delivered energy = the",
+        "plant's kinetic energy at impact, final height = the plant's free workpiece height).",
+        "",
+        f"- commissioning fit: {c['blows']} blows, rms error {c['rms_error_pct']:.2f} %, "
+        f"max {c['max_error_pct']:.2f} %; fitted {', '.join(f'{k} = {v:.4g}' for k, v in c['fitted'].items())}",
+        f"- blow energy on the {BILLET_HEIGHT_M * 1e3:.0f} mm billet: maximum {e['max_energy_j'] / 1e3:.2f} kJ, "
+        f"lightest controlled {e['min_energy_j'] / 1e3:.2f} kJ; fastest continuous rate "
+        + ", ".join(f"{rate:.0f}/min at {level} %" for level, rate in e["max_rate_per_min"].items()),
+        f"- **energy_mae_pct = {report['energy_mae_pct']:.2f} %** (blows {LEARNING_BLOWS + 1}-"
+        f"{LEARNING_BLOWS + SCORED_BLOWS} after {LEARNING_BLOWS} learning blows; target <= 3 %); "
+        f"first blow without learning: {e['first_blow_mae_pct']:.2f} %",
+        f"- **pass_height_error_mm = {report['pass_height_error_mm']:.3f} mm** (worst of the forge-to-pass runs;"
+        " target <= 1 mm)",
+        "",
+        "| request (% of max) | requested (kJ) | delivered per blow (kJ) | error per blow (%) |",
+        "|---|---|---|---|",
+    ]
+    for row in e["levels"]:
+        lines.append(f"| {row['level_pct']:.0f} | {row['requested_j'] / 1e3:.2f} | "
+                     + ", ".join(f"{d / 1e3:.2f}" for d in row["delivered_j"]) + " | "
+                     + ", ".join(f"{x:+.2f}" for x in row["error_pct"]) + " |")
+    lines += ["", "| forge to pass | final height (mm) | error (mm) | blows | outcome |", "|---|---|---|---|---|"]
+    for name, run in report["forge_to_pass"].items():
+        lines.append(f"| {name} | {run['final_height_m'] * 1e3:.3f} | {run['error_mm']:+.3f} | {run['blows']} | "
+                     f"{run['outcome']} |")
+    if "blow_rate" in report:
+        lines += ["", "| continuous blows (% of max) | requested rate (1/min) | achieved rate (1/min) | late strikes |",
+                  "|---|---|---|---|"]
+        for row in report["blow_rate"]:
+            lines.append(f"| {row['level_pct']:.0f} | {row['requested_rate_per_min']:.0f} | "
+                         f"{row['achieved_rate_per_min']:.1f} | {row['late_strikes']} of {row['blows']} |")
+    if "truth_state" in report:
+        t = report["truth_state"]
+        lines += ["", f"With the plant's true ram state instead of the sensor chain: energy_mae_pct "
+                  f"{t['energy_mae_pct']:.2f} %, pass_height_error_mm {t['pass_height_error_mm']:.3f} mm, "
+                  f"first blow {t['first_blow_mae_pct']:.2f} %."]
+    if "pass_schedule" in report:
+        ps = report["pass_schedule"]
+        lines += ["", f"Pass schedule `{ps['file']}`: {ps['blows']} blows, final height "
+                  f"{ps['final_height_m'] * 1e3:.3f} mm against {ps['last_target_m'] * 1e3:.1f} mm "
+                  f"({ps['error_mm']:+.3f} mm); {ps['outcome']}."]
+    return "\n".join(lines) + "\n"
+
+
+def run_all(quick: bool) -> tuple[dict, object]:
+    plant = PlantParams()
+    config, commissioning = commission(PlannerConfig(), plant)
+    calibration = commissioning.pop("result")
+    energy = energy_accuracy(config, plant, LEVELS[::2] if quick else LEVELS)
+    harder = with_changes(plant, workpiece={"flow_stress_pa": plant.workpiece.flow_stress_pa * 1.3})
+    forge = {"nominal billet": forge_to_pass(config, plant)}
+    if not quick:
+        forge["30 % harder billet"] = forge_to_pass(config, harder)
+    report = {
+        "energy_mae_pct": energy["energy_mae_pct"],
+        "pass_height_error_mm": max(abs(run["error_mm"]) for run in forge.values()),
+        "commissioning": commissioning,
+        "energy": energy,
+        "forge_to_pass": forge,
+    }
+    example = REPO / "config" / "pass_schedule_example.yaml"
+    if example.exists() and not quick:
+        report["pass_schedule"] = pass_schedule(config, plant, example)
+    if not quick:
+        report["blow_rate"] = blow_rate(config, plant)
+    return report, calibration
+
+
+def evaluate(out_dir: Path, quick: bool = False) -> dict:
+    global MEASURED
+    MEASURED = True
+    report, calibration = run_all(quick)
+    report["state_source"] = "sensor driver core (A/D volts, calibration, filter)"
+    if not quick:
+        MEASURED = False
+        truth, _ = run_all(quick)
+        report["truth_state"] = {"energy_mae_pct": truth["energy_mae_pct"],
+                                 "pass_height_error_mm": truth["pass_height_error_mm"],
+                                 "first_blow_mae_pct": truth["energy"]["first_blow_mae_pct"]}
+        MEASURED = True
+    out_dir.mkdir(parents=True, exist_ok=True)
+    save_calibration(out_dir / "planner_calibration.yaml", calibration)
+    (out_dir / "planner.json").write_text(json.dumps(report, indent=2, default=float) + "\n", encoding="utf-8")
+    (out_dir / "planner.md").write_text(summary_markdown(report), encoding="utf-8")
+    return report
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m hammer_control.planner.evaluate",
+                                     description=__doc__.split("\n\n")[0])
+    parser.add_argument("--out", type=Path, default=REPO / "results" / "latest",
+                        help="directory for planner.json and planner.md")
+    parser.add_argument("--quick", action="store_true", help="fewer levels and runs (smoke test)")
+    args = parser.parse_args(argv)
+    report = evaluate(args.out, args.quick)
+    print(summary_markdown(report))
+    ok = report["energy_mae_pct"] <= 3.0 and report["pass_height_error_mm"] <= 1.0
+    return 0 if ok and math.isfinite(report["energy_mae_pct"]) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

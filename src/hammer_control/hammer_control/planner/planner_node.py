@@ -1,0 +1,219 @@
+"""The planner node: /hammer/state in, ram references and blow reports out.
+
+A thin shell over the planner core: parameters (``hammer_msgs_py.params_planner``) choose
+and describe the blow program, ``/hammer/planner/strike`` starts it, every state sample
+goes to the program, and what the program answers is published: a JointTrajectory on
+``/hammer/reference``, one labelled report per blow on ``/hammer/blows``.
+``/hammer/planner/stop`` ends the program after a safe return.  An impossible request is
+refused with its reason (parameter result or service response) and counted on
+``/diagnostics``; the node keeps running.
+"""
+from __future__ import annotations
+
+import sys
+from typing import Any
+
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Empty, Float64MultiArray
+from std_srvs.srv import Trigger
+from trajectory_msgs.msg import JointTrajectory
+
+from hammer_msgs_py.adapters import BlowReport, HammerState, ReferenceTrajectory
+from hammer_msgs_py.diagnostics import OK, WARN, DiagnosticReport
+from hammer_msgs_py.errors import ContractError
+from hammer_msgs_py.names import Nodes, Services, Topics
+from hammer_msgs_py.parameters import declare
+from hammer_msgs_py.params_planner import PLANNER_PARAMS
+from hammer_msgs_py.qos import EVENT_QOS, REFERENCE_QOS, SAMPLE_QOS
+from hammer_msgs_py.runtime import attach_diagnostics, run_node
+
+from .calibration import load_calibration
+from .energy_model import EnergyModelParams
+from .errors import RequestRefused
+from .learning import EnergyLearner, LiftOffsetLearner
+from .programs import BlowProgram, ProgramEvent, SingleBlow, StateSample
+from .settings import build_program, check_request, planner_config
+
+_COUNTERS = ("states", "states_refused", "strikes_accepted", "requests_refused", "blows",
+             "references_published", "missed_blows", "strike_delays", "late_strikes", "stops",
+             "publish_errors", "blow_requests")
+
+
+class PlannerNode(Node):
+    def __init__(self, *, context=None, parameter_overrides=None, node_name=Nodes.PLANNER):
+        super().__init__(node_name, context=context, parameter_overrides=parameter_overrides)
+        self.report = DiagnosticReport(name=f"{node_name}: blow-energy planner")
+        for counter in _COUNTERS:
+            self.report.counters[counter] = 0
+        self.last_refusal = ""
+        self.last_outcome = ""
+        self.values: dict[str, Any] = declare(self, PLANNER_PARAMS, on_change=self._on_parameters)
+        model = EnergyModelParams()
+        if self.values["calibration_file"]:
+            try:
+                model = load_calibration(self.values["calibration_file"], model)
+            except RequestRefused as refusal:
+                raise ContractError("calibration_file", refusal.value, refusal.reason) from None
+        self.model = model
+        self.config = planner_config(self.values, model)
+        self.energy_learner = EnergyLearner(gain=self.config.energy_learning_gain)
+        self.lift_learner = LiftOffsetLearner(gain=self.config.lift_offset_gain)
+        self.program: BlowProgram | None = None
+        self.last_sample: StateSample | None = None
+        self.last_blow: BlowReport | None = None
+
+        self._reference_pub = self.create_publisher(JointTrajectory, Topics.REFERENCE, REFERENCE_QOS)
+        self._blow_pub = self.create_publisher(Float64MultiArray, Topics.BLOWS, EVENT_QOS)
+        self.create_subscription(JointState, Topics.STATE, self._on_state, SAMPLE_QOS)
+        self.create_subscription(Empty, Topics.BLOW_REQUEST, self._on_blow_request, EVENT_QOS)
+        self.create_service(Trigger, Services.STRIKE, self._on_strike)
+        self.create_service(Trigger, Services.STOP, self._on_stop)
+        self.publish_diagnostics = attach_diagnostics(self, self._reports, self.values["diagnostics_period_s"])
+
+    # ------------------------------------------------------------------ internals
+    @property
+    def running(self) -> bool:
+        return self.program is not None
+
+    def _refuse(self, counter: str, reason: str) -> str:
+        self.report.count(counter)
+        self.last_refusal = reason
+        self.get_logger().warning(reason, throttle_duration_sec=1.0)
+        return reason
+
+    def _reports(self):
+        r = self.report
+        r.counters["parameters_refused"] = self.parameter_refusals["refused"]
+        level, message = OK, "idle"
+        if self.running:
+            message = f"running {self.values['program']} ({self.program.phase})"
+        if self.last_refusal:
+            level, message = WARN, f"{message}; last refusal: {self.last_refusal}"
+        r.set(level, message)
+        r.values["program"] = self.values["program"]
+        r.values["last_refusal"] = self.last_refusal
+        r.values["last_outcome"] = self.last_outcome
+        r.values["energy_ratio"] = f"{self.energy_learner.ratio:.4f}"
+        r.values["lift_offset_m"] = f"{self.lift_learner.offset_m:.4f}"
+        if self.last_blow is not None:
+            b = self.last_blow
+            r.values["last_energy_error_pct"] = (
+                f"{100.0 * (b.delivered_energy_j - b.requested_energy_j) / b.requested_energy_j:.2f}")
+        return [r]
+
+    # ------------------------------------------------------------------ parameters
+    def _on_parameters(self, accepted: dict[str, Any]) -> str | None:
+        merged = {**self.values, **accepted}
+        try:
+            config = planner_config(merged, self.model)
+            check_request(merged, config)
+        except RequestRefused as refusal:
+            return self._refuse("requests_refused", f"{refusal.field}={refusal.value!r}: {refusal.reason}")
+        self.values = merged
+        self.config = config
+        self.energy_learner.gain = config.energy_learning_gain
+        self.lift_learner.gain = config.lift_offset_gain
+        return None
+
+    # ------------------------------------------------------------------ state
+    def _on_state(self, msg: JointState) -> None:
+        try:
+            state = HammerState.from_msg(msg)
+        except ContractError as err:
+            self._refuse("states_refused", f"state refused: {err}")
+            return
+        self.report.count("states")
+        sample = StateSample(state.sample_time_s, state.ram_position_m, state.ram_velocity_mps)
+        self.last_sample = sample
+        if self.program is not None:
+            self._handle(self.program.update(sample))
+
+    def _handle(self, event: ProgramEvent) -> None:
+        if event.trajectory is not None:
+            times, positions, velocities = event.trajectory.trajectory.arrays()
+            try:
+                msg = ReferenceTrajectory(event.trajectory.start_time_s, times, positions, velocities).to_msg()
+            except ContractError as err:
+                self._refuse("publish_errors", f"reference not published: {err}")
+            else:
+                self._reference_pub.publish(msg)
+                self.report.count("references_published")
+        if event.blow is not None:
+            b = event.blow
+            report = BlowReport(b.blow_index, b.time_s, b.requested_energy_j, b.delivered_energy_j,
+                                b.lift_height_m, b.impact_velocity_mps, b.workpiece_height_m)
+            try:
+                self._blow_pub.publish(report.to_msg())
+            except ContractError as err:
+                self._refuse("publish_errors", f"blow report not published: {err}")
+            self.last_blow = report
+            self.report.count("blows")
+            # The next program starts on the workpiece as this one leaves it.
+            self.values["workpiece_height_m"] = b.workpiece_height_m
+        if event.finished:
+            program = self.program
+            self.report.counters["missed_blows"] += program.missed_blows
+            self.report.counters["strike_delays"] += program.strike_delays
+            self.report.counters["late_strikes"] += program.late_strikes
+            self.last_outcome = program.message
+            self.get_logger().info(f"program ended: {program.message}")
+            self.program = None
+            self.publish_diagnostics()
+
+    # ------------------------------------------------------------------ requests
+    def _start(self, program: BlowProgram) -> tuple[bool, str]:
+        if self.running:
+            return False, self._refuse("requests_refused", "refused: a program is running; stop it first")
+        if self.last_sample is None:
+            return False, self._refuse("requests_refused", "refused: no state received yet")
+        try:
+            event = program.start(self.last_sample)
+        except RequestRefused as refusal:
+            return False, self._refuse("requests_refused",
+                                       f"refused: {refusal.field}={refusal.value!r}: {refusal.reason}")
+        self.program = program
+        self.report.count("strikes_accepted")
+        self._handle(event)
+        return True, f"started {self.values['program']}"
+
+    def _on_strike(self, request, response):
+        try:
+            program = build_program(self.values, self.config, self.energy_learner, self.lift_learner)
+        except RequestRefused as refusal:
+            response.success = False
+            response.message = self._refuse("requests_refused",
+                                            f"refused: {refusal.field}={refusal.value!r}: {refusal.reason}")
+            return response
+        response.success, response.message = self._start(program)
+        self.publish_diagnostics()
+        return response
+
+    def _on_blow_request(self, msg: Empty) -> None:
+        """One blow at ``energy_j`` (the operating handle's strike button)."""
+        self.report.count("blow_requests")
+        program = BlowProgram(self.config, SingleBlow(float(self.values["energy_j"])),
+                              float(self.values["workpiece_height_m"]), self.energy_learner, self.lift_learner)
+        self._start(program)
+
+    def _on_stop(self, request, response):
+        self.report.count("stops")
+        if not self.running:
+            response.success, response.message = True, "idle: nothing to stop"
+            return response
+        if self.last_sample is not None:
+            self._handle(self.program.stop(self.last_sample))
+        response.success, response.message = True, "stopping after a safe return"
+        return response
+
+
+def main(argv=None) -> int:
+    return run_node(lambda args: PlannerNode(), prog="planner",
+                    description="Blow-energy planner of the forging hammer: blow programs "
+                                "(single, continuous, forge to pass, pass schedule) -> ram "
+                                "references on /hammer/reference, one report per blow on /hammer/blows.",
+                    argv=argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

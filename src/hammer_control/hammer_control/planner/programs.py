@@ -1,0 +1,590 @@
+"""Blow programs as pure state machines (no rclpy).
+
+A ``BlowProgram`` is fed the ram state samples and answers with events: a trajectory to
+publish, a blow report, the end of the program.  What varies between programs is only how
+the next blow's energy is chosen, which is an ``EnergyPolicy``:
+
+* ``SingleBlow``: one blow at an energy;
+* ``ContinuousBlows``: blows at an energy and a rate, a given count or until stopped;
+* ``ForgeToPass``: blows until the workpiece reaches a target height, each one aiming at
+  a fraction of the remaining reduction so the last blows are light;
+* ``PassSchedule``: forge-to-pass for each pass of a list, in order.
+
+A request the hammer cannot carry out raises ``RequestRefused`` at ``start`` with the
+reason, before anything moves.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+from .blow_detector import BlowDetector, DetectedBlow, DetectorSettings
+from .energy_model import (EnergyModelParams, StrikeLimits, StrikeSetpoint, invert_energy,
+                           max_energy_j, min_energy_j, predict_blow)
+from .errors import RequestRefused, require_finite, require_range
+from .learning import DeformationLearner, EnergyLearner, LiftOffsetLearner
+from .trajectories import (CycleLimits, RamTrajectory, blow_cycle, check_blow_rate,
+                           cycle_busy_time_s, hold_trajectory, return_trajectory)
+
+RETURN_SETTLE_S = 0.05  # after a return's reference ends, let the ram come to rest
+CONTACT_HOLD_DEPTH_M = 0.02  # after an impact the reference holds this far below the old top
+RETURN_BAND_M = 0.01  # the program ends when the ram is this close to its rest height
+RETURN_TIMEOUT_S = 3.0  # ... or this long after the return's reference ended
+SETTLE_CHECK_LEAD_S = 0.012  # check the ram is at rest this long before the strike
+SETTLE_BAND_M = 0.002  # ... within this of the lift height the energy needs
+SETTLE_SPEED_MPS = 0.05
+CREEP_MARGIN_M = 0.005  # while waiting, the reference lies this far beyond the lift height
+CROSS_SPEED_MPS = 0.1  # a ram passing the lift height slower than this may be struck
+APEX_BAND_M = 0.008  # a ram at rest this close to the lift height may be struck
+FINISH_BAND_FRACTION = 0.5  # forge-to-pass keeps striking light blows until this close
+# The finishing blow aims this fraction of the tolerance above the target: a blow that
+# lands short can be followed by a lighter one, one that lands too deep cannot be undone.
+FINISH_AIM_FRACTION = 0.25
+MAX_INEFFECTIVE_BLOWS = 3  # blows in a row that leave no mark end a pass
+MAX_WAIT_FOR_REST_S = 2.0  # then strike anyway: the learning absorbs a repeatable offset
+MIN_CLEARANCE_M = 0.02  # a program never parks the ram closer than this above the workpiece
+
+
+@dataclass(frozen=True)
+class StateSample:
+    time_s: float
+    ram_position_m: float
+    ram_velocity_mps: float
+
+
+@dataclass(frozen=True)
+class TimedTrajectory:
+    start_time_s: float  # absolute (the sample clock)
+    trajectory: RamTrajectory
+
+
+@dataclass(frozen=True)
+class BlowRecord:
+    blow_index: int
+    time_s: float
+    requested_energy_j: float
+    delivered_energy_j: float  # estimated from the impact velocity
+    lift_height_m: float  # measured ram height when the strike began
+    impact_velocity_mps: float  # downward positive
+    workpiece_height_m: float  # after the blow
+    workpiece_height_before_m: float
+    model_energy_j: float  # the calibrated model's prediction for the lift the request needed
+    commanded_lift_m: float = 0.0
+    pass_index: int = 0
+
+
+@dataclass(frozen=True)
+class ProgramEvent:
+    trajectory: TimedTrajectory | None = None
+    blow: BlowRecord | None = None
+    finished: bool = False
+    message: str = ""
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    model: EnergyModelParams = EnergyModelParams()
+    strike: StrikeLimits = StrikeLimits()
+    cycle: CycleLimits = CycleLimits()
+    detector: DetectorSettings = DetectorSettings()
+    energy_learning_gain: float = 0.5
+    lift_offset_gain: float = 0.5
+    supply_pressure_pa: float | None = None  # None: the model's nominal pressure
+
+    def validate(self) -> "PlannerConfig":
+        self.model.validate()
+        self.strike.validate()
+        self.cycle.validate()
+        self.detector.validate()
+        require_range("energy_learning_gain", self.energy_learning_gain, 0.0, 1.0)
+        require_range("lift_offset_gain", self.lift_offset_gain, 0.0, 1.0)
+        if self.supply_pressure_pa is not None:
+            require_range("supply_pressure_pa", self.supply_pressure_pa, 1e5, 40e6)
+        return self
+
+    def max_energy_j(self, workpiece_height_m: float) -> float:
+        return max_energy_j(self.model, workpiece_height_m, self.strike, self.supply_pressure_pa)
+
+    def min_energy_j(self, workpiece_height_m: float) -> float:
+        return min_energy_j(self.model, workpiece_height_m, self.strike, self.supply_pressure_pa)
+
+
+# ---------------------------------------------------------------- energy policies
+
+
+class EnergyPolicy:
+    """Chooses each blow's energy; ``None`` ends the program."""
+
+    rate_per_min: float | None = None
+    pass_index: int = 0
+    outcome: str = ""
+
+    def check(self, config: PlannerConfig, workpiece_height_m: float) -> None:
+        """Raise RequestRefused if the request is impossible on this workpiece."""
+
+    def next_energy_j(self, config: PlannerConfig, workpiece_height_m: float) -> float | None:
+        raise NotImplementedError
+
+    def observe(self, blow: BlowRecord) -> None:
+        """Learn from the blow just delivered."""
+
+
+def _check_energy(config: PlannerConfig, energy_j: float, workpiece_height_m: float,
+                  field_name: str = "energy_j") -> float:
+    energy = require_finite(field_name, energy_j)
+    if energy <= 0.0:
+        raise RequestRefused(field_name, energy_j, "must be > 0")
+    top = config.max_energy_j(workpiece_height_m)
+    if energy > top:
+        raise RequestRefused(field_name, energy_j,
+                             f"above the {top:.0f} J the stroke and pressure allow on a "
+                             f"{workpiece_height_m:.3f} m workpiece")
+    floor = config.min_energy_j(workpiece_height_m)
+    if energy < floor:
+        raise RequestRefused(field_name, energy_j, f"below the {floor:.0f} J of the lightest controlled blow")
+    return energy
+
+
+@dataclass
+class SingleBlow(EnergyPolicy):
+    energy_j: float
+    delivered: int = 0
+
+    def check(self, config, workpiece_height_m):
+        _check_energy(config, self.energy_j, workpiece_height_m)
+
+    def next_energy_j(self, config, workpiece_height_m):
+        return None if self.delivered >= 1 else self.energy_j
+
+    def observe(self, blow):
+        self.delivered += 1
+
+
+@dataclass
+class ContinuousBlows(EnergyPolicy):
+    energy_j: float
+    rate_per_min: float | None = 60.0
+    blow_count: int = 0  # 0: until stopped
+    delivered: int = 0
+
+    def check(self, config, workpiece_height_m):
+        _check_energy(config, self.energy_j, workpiece_height_m)
+        if isinstance(self.blow_count, bool) or not isinstance(self.blow_count, int) or self.blow_count < 0:
+            raise RequestRefused("blow_count", self.blow_count, "must be a whole number >= 0")
+
+    def next_energy_j(self, config, workpiece_height_m):
+        if self.blow_count and self.delivered >= self.blow_count:
+            return None
+        return self.energy_j
+
+    def observe(self, blow):
+        self.delivered += 1
+
+
+@dataclass
+class ForgeToPass(EnergyPolicy):
+    """Strike until the workpiece is at the target height, within ``tolerance_m``.
+
+    Each blow aims to remove ``approach_fraction`` of the remaining reduction, so blows get
+    lighter as the target nears; once the remainder is below ``finish_reduction_m`` the
+    blow aims at the target itself.  The energy comes from the learned deformation law.
+    """
+
+    target_height_m: float
+    deformation: DeformationLearner
+    min_energy_j: float = 0.0
+    max_energy_j: float = math.inf
+    tolerance_m: float = 0.001
+    approach_fraction: float = 0.7
+    finish_reduction_m: float = 0.004
+    max_blows: int = 60
+    pass_index: int = 0
+    delivered: int = 0
+    ineffective: int = 0
+
+    def check(self, config, workpiece_height_m):
+        target = require_finite("target_height_m", self.target_height_m)
+        if target <= 0.0:
+            raise RequestRefused("target_height_m", self.target_height_m, "below the anvil (must be > 0 m)")
+        if target >= workpiece_height_m:
+            raise RequestRefused("target_height_m", self.target_height_m,
+                                 f"above the {workpiece_height_m:.4f} m workpiece")
+        require_range("tolerance_m", self.tolerance_m, 1e-5, 0.05)
+        require_range("approach_fraction", self.approach_fraction, 0.05, 1.0)
+        require_range("finish_reduction_m", self.finish_reduction_m, 0.0, 0.1)
+        low = require_finite("min_energy_j", self.min_energy_j)
+        high = float(self.max_energy_j)
+        if high != high or high <= 0.0:
+            raise RequestRefused("max_energy_j", self.max_energy_j, "must be > 0")
+        if low < 0.0 or low > high:
+            raise RequestRefused("min_energy_j", self.min_energy_j, f"must be in [0, max_energy_j={high:g}]")
+        top = config.max_energy_j(workpiece_height_m)
+        if math.isfinite(high) and high > top:
+            raise RequestRefused("max_energy_j", self.max_energy_j,
+                                 f"above the {top:.0f} J the stroke and pressure allow on a "
+                                 f"{workpiece_height_m:.3f} m workpiece")
+
+    def next_energy_j(self, config, workpiece_height_m):
+        remaining = workpiece_height_m - self.target_height_m
+        if remaining < -self.tolerance_m:
+            self.outcome = f"undershot by {-remaining * 1e3:.2f} mm"
+            return None
+        if remaining <= FINISH_BAND_FRACTION * self.tolerance_m:
+            self.outcome = f"within tolerance ({remaining * 1e3:+.2f} mm)"
+            return None
+        if self.ineffective >= MAX_INEFFECTIVE_BLOWS:
+            self.outcome = f"{remaining * 1e3:.2f} mm above target; the lightest blows no longer deform it"
+            return None
+        if self.delivered >= self.max_blows:
+            self.outcome = f"stopped after {self.max_blows} blows, {remaining * 1e3:.2f} mm above target"
+            return None
+        aim = self.target_height_m + FINISH_AIM_FRACTION * self.tolerance_m
+        if remaining > self.finish_reduction_m:
+            aim = workpiece_height_m - self.approach_fraction * remaining
+            aim = min(aim, workpiece_height_m - self.finish_reduction_m)
+            aim = max(aim, self.target_height_m + FINISH_AIM_FRACTION * self.tolerance_m)
+        energy = self.deformation.energy_for_j(workpiece_height_m, aim)
+        ceiling = min(self.max_energy_j, config.max_energy_j(workpiece_height_m))
+        floor = max(self.min_energy_j, config.min_energy_j(workpiece_height_m))
+        if energy < floor:
+            # Only strike the lightest allowed blow if it is expected to land closer.
+            after = self.deformation.predict_height_m(workpiece_height_m, floor)
+            if abs(after - self.target_height_m) >= remaining:
+                self.outcome = (f"within tolerance ({remaining * 1e3:+.2f} mm)" if remaining <= self.tolerance_m
+                                else f"{remaining * 1e3:.2f} mm above target, less than the lightest "
+                                     f"allowed blow ({floor:.0f} J) removes")
+                return None
+            energy = floor
+        return min(energy, ceiling)
+
+    def observe(self, blow):
+        self.delivered += 1
+        reduction = blow.workpiece_height_before_m - blow.workpiece_height_m
+        self.ineffective = self.ineffective + 1 if reduction < self.deformation.min_reduction_m else 0
+        self.deformation.observe(blow.workpiece_height_before_m, blow.workpiece_height_m,
+                                 blow.delivered_energy_j)
+
+
+@dataclass(frozen=True)
+class PassSpec:
+    target_height_m: float
+    min_energy_j: float = 0.0
+    max_energy_j: float = math.inf
+    tolerance_m: float = 0.001
+
+
+@dataclass
+class PassSchedule(EnergyPolicy):
+    passes: tuple[PassSpec, ...]
+    deformation: DeformationLearner
+    approach_fraction: float = 0.7
+    finish_reduction_m: float = 0.004
+    results: list[str] = field(default_factory=list)
+    _current: ForgeToPass | None = None
+
+    def __post_init__(self) -> None:
+        self.pass_index = 0
+
+    def _forge(self, index: int) -> ForgeToPass:
+        spec = self.passes[index]
+        return ForgeToPass(spec.target_height_m, self.deformation, spec.min_energy_j, spec.max_energy_j,
+                           spec.tolerance_m, self.approach_fraction, self.finish_reduction_m,
+                           pass_index=index)
+
+    def check(self, config, workpiece_height_m):
+        if not self.passes:
+            raise RequestRefused("passes", [], "a pass schedule needs at least one pass")
+        height = workpiece_height_m
+        for i, spec in enumerate(self.passes):
+            try:
+                self._forge(i).check(config, height)
+            except RequestRefused as refusal:
+                raise RequestRefused(f"passes[{i}].{refusal.field}", refusal.value, refusal.reason) from None
+            height = spec.target_height_m
+
+    def next_energy_j(self, config, workpiece_height_m):
+        while self.pass_index < len(self.passes):
+            if self._current is None:
+                self._current = self._forge(self.pass_index)
+            energy = self._current.next_energy_j(config, workpiece_height_m)
+            if energy is not None:
+                return energy
+            self.results.append(f"pass {self.pass_index}: {self._current.outcome}")
+            self.pass_index += 1
+            self._current = None
+        self.outcome = "; ".join(self.results)
+        return None
+
+    def observe(self, blow):
+        if self._current is not None:
+            self._current.observe(blow)
+
+
+# ---------------------------------------------------------------- the sequencer
+
+
+class BlowProgram:
+    """Runs blow cycles for a policy, from state samples to trajectories and reports."""
+
+    def __init__(self, config: PlannerConfig, policy: EnergyPolicy, workpiece_height_m: float,
+                 energy_learner: EnergyLearner | None = None,
+                 lift_learner: LiftOffsetLearner | None = None) -> None:
+        self.config = config.validate()
+        self.policy = policy
+        self.workpiece_height_m = require_range("workpiece_height_m", workpiece_height_m,
+                                                1e-3, config.strike.max_lift_height_m)
+        self.learner = energy_learner or EnergyLearner(gain=config.energy_learning_gain)
+        self.lift_learner = lift_learner or LiftOffsetLearner(gain=config.lift_offset_gain)
+        self.detector = BlowDetector(config.detector)
+        self.phase = "idle"
+        self.blows: list[BlowRecord] = []
+        self.missed_blows = 0
+        self._stop_requested = False
+        self._rest_height_m = 0.0
+        self._period_s: float | None = None
+        self._last_strike_s: float | None = None
+        self._cycle_start_s = 0.0
+        self._cycle = None
+        self._setpoint: StrikeSetpoint | None = None
+        self._requested_j = 0.0
+        self._next: tuple[float, StrikeSetpoint] | None = None
+        self._phase_end_s = 0.0
+        self._reference_end_m = 0.0
+        self._commanded_lift_m = 0.0
+        self._strike_height_m: float | None = None
+        self._settling = False
+        self._settle_checked = False
+        self._waiting_since: float | None = None
+        self._wait_side = 1.0
+        self.strike_delays = 0
+        self.late_strikes = 0
+        self.message = ""
+
+    # -- planning
+
+    def _plan(self, requested_j: float, workpiece_height_m: float) -> StrikeSetpoint:
+        """Setpoint for a requested energy through the learned ratio, clamped to the machine."""
+        top = self.config.max_energy_j(workpiece_height_m)
+        floor = self.config.min_energy_j(workpiece_height_m)
+
+        def setpoint_for(command: float) -> StrikeSetpoint:
+            command = min(max(command, floor * 1.0001), top * 0.9999)
+            return invert_energy(self.config.model, command, workpiece_height_m, self.config.strike,
+                                 self.config.supply_pressure_pa)
+
+        # The learned ratio depends on the lift; the lift on the ratio: two passes settle it.
+        first = setpoint_for(self.learner.command_energy_j(requested_j))
+        return setpoint_for(self.learner.command_energy_j(requested_j, first.lift_height_m))
+
+    def _next_blow(self) -> tuple[float, StrikeSetpoint] | None:
+        energy = self.policy.next_energy_j(self.config, self.workpiece_height_m)
+        if energy is None:
+            return None
+        return energy, self._plan(energy, self.workpiece_height_m)
+
+    def _command_lift_m(self, setpoint: StrikeSetpoint) -> float:
+        lift = self.lift_learner.command_lift_m(setpoint.lift_height_m)
+        return min(max(lift, self.workpiece_height_m + self.config.strike.min_drop_m * 0.5),
+                   self.config.strike.max_lift_height_m)
+
+    def _start_cycle(self, now_s: float, from_height_m: float) -> ProgramEvent:
+        requested, setpoint = self._next
+        self._next = None
+        self._requested_j, self._setpoint = requested, setpoint
+        self._commanded_lift_m = self._command_lift_m(setpoint)
+        self._strike_height_m = None
+        self._settling = False
+        self._settle_checked = False
+        self._waiting_since = None
+        not_before = 0.0
+        if self._period_s is not None and self._last_strike_s is not None:
+            not_before = self._last_strike_s + self._period_s - now_s
+        pred = setpoint.prediction
+        cycle = blow_cycle(from_height_m, self._commanded_lift_m, self.workpiece_height_m,
+                           setpoint.opening_fraction, pred.impact_velocity_mps, pred.fall_time_s,
+                           self.config.cycle, strike_not_before_s=not_before)
+        self._cycle, self._cycle_start_s = cycle, now_s
+        self._last_strike_s = now_s + cycle.strike_start_s
+        self.detector.reset()
+        self.detector.expected_contact_m = self.workpiece_height_m
+        self.phase = "cycle"
+        return ProgramEvent(trajectory=TimedTrajectory(now_s, cycle.trajectory))
+
+    # -- public interface
+
+    def start(self, sample: StateSample) -> ProgramEvent:
+        """Check the request and plan the first blow; RequestRefused if impossible."""
+        if self.phase != "idle":
+            raise RequestRefused("program", self.phase, "already started")
+        position = require_finite("ram_position_m", sample.ram_position_m)
+        if position < self.workpiece_height_m:
+            raise RequestRefused("workpiece_height_m", self.workpiece_height_m,
+                                 f"the ram is at {position:.3f} m, below the stated workpiece top")
+        self.policy.check(self.config, self.workpiece_height_m)
+        self._rest_height_m = min(max(position, self.workpiece_height_m + MIN_CLEARANCE_M),
+                                  self.config.strike.max_lift_height_m)
+        self._next = self._next_blow()
+        if self._next is None:
+            self.phase = "done"
+            self.message = self.policy.outcome or "nothing to do"
+            return ProgramEvent(finished=True, message=self.message)
+        rate = self.policy.rate_per_min
+        if rate is not None:
+            setpoint = self._next[1]
+            busy = cycle_busy_time_s(setpoint.lift_height_m, setpoint.lift_height_m,
+                                     self.workpiece_height_m, setpoint.prediction.fall_time_s,
+                                     self.config.cycle, setpoint.lift_height_m)
+            self._period_s = check_blow_rate(rate, busy)
+        return self._start_cycle(sample.time_s, position)
+
+    def stop(self, sample: StateSample) -> ProgramEvent:
+        """End after a safe return: a strike under way lands first, then the ram goes up."""
+        self._stop_requested = True
+        waiting = self._waiting_since is not None
+        if self.phase == "cycle" and (waiting or sample.time_s < self._cycle_start_s + self._cycle.strike_start_s):
+            return self._return_to_rest(sample, "stopped before the strike")
+        return ProgramEvent()
+
+    def _return_to_rest(self, sample: StateSample, message: str) -> ProgramEvent:
+        self.message = message
+        trajectory = return_trajectory(sample.ram_position_m, self._rest_height_m, self.config.cycle)
+        self.phase = "returning"
+        self._next = None
+        self._phase_end_s = sample.time_s + trajectory.duration_s + RETURN_SETTLE_S
+        self._reference_end_m = self._rest_height_m
+        return ProgramEvent(trajectory=TimedTrajectory(sample.time_s, trajectory))
+
+    def update(self, sample: StateSample) -> ProgramEvent:
+        if self.phase == "cycle":
+            return self._during_cycle(sample)
+        if self.phase == "returning" and sample.time_s >= self._phase_end_s:
+            if self._next is None or self._stop_requested:
+                arrived = abs(sample.ram_position_m - self._reference_end_m) < RETURN_BAND_M
+                if not arrived and sample.time_s < self._phase_end_s + RETURN_TIMEOUT_S:
+                    return ProgramEvent()  # done only once the ram is back up
+                self.phase = "done"
+                if not self.message:
+                    self.message = self.policy.outcome or "program complete"
+                return ProgramEvent(finished=True, message=self.message)
+            return self._start_cycle(sample.time_s, self._reference_end_m)
+        return ProgramEvent()
+
+    def _during_cycle(self, sample: StateSample) -> ProgramEvent:
+        elapsed = sample.time_s - self._cycle_start_s
+        if self._waiting_since is not None:
+            return self._wait_for_rest(sample)
+        if not self._settle_checked and elapsed >= self._cycle.strike_start_s - SETTLE_CHECK_LEAD_S:
+            self._settle_checked = True
+            if not self._settled(sample):
+                # Not at rest at the lift height yet.  The position loop creeps the last
+                # millimetres slowly, so hold a little beyond the lift height, on the far
+                # side from the ram, and strike as the ram passes through it.
+                self._waiting_since = sample.time_s
+                self._wait_side = 1.0 if sample.ram_position_m > self._wanted_lift_m() else -1.0
+                self.strike_delays += 1
+                return ProgramEvent(trajectory=TimedTrajectory(sample.time_s, self._wait_hold()))
+        detected = None
+        if elapsed >= self._cycle.strike_start_s:
+            if self._strike_height_m is None:
+                self._strike_height_m = sample.ram_position_m
+            detected = self.detector.update(sample.time_s, sample.ram_position_m, sample.ram_velocity_mps)
+        if detected is not None:
+            return self._after_blow(sample, detected)
+        if self.detector.in_contact and not self._settling:
+            # Stop driving the ram into the workpiece: it comes to rest where it landed, and
+            # its rest position is the new workpiece height.
+            self._settling = True
+            # The hold is below the old workpiece top by more than a blow can remove, so the
+            # ram stays pressed on the workpiece, never lifted off by a lagging measurement.
+            hold_m = max(min(self.detector.lowest_m, self.workpiece_height_m - CONTACT_HOLD_DEPTH_M), 0.0)
+            hold = hold_trajectory(hold_m, self.config.detector.contact_window_s)
+            return ProgramEvent(trajectory=TimedTrajectory(sample.time_s, hold))
+        if elapsed > self._cycle.return_start_s and not self._settling:
+            # No impact seen: the cycle's own return is already lifting the ram; end safely.
+            self.missed_blows += 1
+            self.phase = "returning"
+            self._next = None
+            self.message = "no impact detected; program ended after a safe return"
+            self._reference_end_m = self._cycle.trajectory.knots[-1].position_m
+            self._phase_end_s = self._cycle_start_s + self._cycle.trajectory.duration_s + RETURN_SETTLE_S
+            return ProgramEvent(message=self.message)
+        return ProgramEvent()
+
+    def _wait_hold(self) -> RamTrajectory:
+        """Hold just beyond the lift height, on the far side from the ram."""
+        hold_m = self._wanted_lift_m() - self._wait_side * CREEP_MARGIN_M
+        hold_m = min(max(hold_m, self.workpiece_height_m + self.config.strike.min_drop_m * 0.5),
+                     self.config.strike.max_lift_height_m)
+        return hold_trajectory(hold_m, MAX_WAIT_FOR_REST_S)
+
+    def _wanted_lift_m(self) -> float:
+        """The height the energy needs the strike to start from."""
+        return self._setpoint.lift_height_m
+
+    def _settled(self, sample: StateSample) -> bool:
+        return (abs(sample.ram_position_m - self._wanted_lift_m()) < SETTLE_BAND_M
+                and abs(sample.ram_velocity_mps) < SETTLE_SPEED_MPS)
+
+    def _wait_for_rest(self, sample: StateSample) -> ProgramEvent:
+        """Strike as the ram rests at or slowly passes the lift height (or after a bounded wait)."""
+        side = 1.0 if sample.ram_position_m > self._wanted_lift_m() else -1.0
+        crossed = side != self._wait_side
+        timed_out = sample.time_s - self._waiting_since >= MAX_WAIT_FOR_REST_S
+        if crossed and abs(sample.ram_velocity_mps) >= CROSS_SPEED_MPS and not timed_out:
+            # It went through too fast to strike from: wait on the other side.
+            self._wait_side = side
+            return ProgramEvent(trajectory=TimedTrajectory(sample.time_s, self._wait_hold()))
+        # At the apex of an overshoot the ram is momentarily at rest: strike there if it is
+        # close enough; the lift offset learned from it puts the next apex on the lift height.
+        at_apex = (abs(sample.ram_velocity_mps) < SETTLE_SPEED_MPS
+                   and abs(sample.ram_position_m - self._wanted_lift_m()) < APEX_BAND_M)
+        if not (self._settled(sample) or crossed or at_apex or timed_out):
+            return ProgramEvent()
+        self._waiting_since = None
+        setpoint = self._setpoint
+        pred = setpoint.prediction
+        strike_now = replace(self.config.cycle, settle_s=SETTLE_CHECK_LEAD_S)
+        here = sample.ram_position_m
+        cycle = blow_cycle(here, here, self.workpiece_height_m,
+                           setpoint.opening_fraction, pred.impact_velocity_mps, pred.fall_time_s,
+                           strike_now)
+        self._cycle, self._cycle_start_s = cycle, sample.time_s
+        # The next slot counts from this strike: blows never come faster than the rate.
+        self._last_strike_s = sample.time_s + cycle.strike_start_s
+        self.late_strikes += 1 if self._period_s is not None else 0
+        self._settle_checked = True
+        return ProgramEvent(trajectory=TimedTrajectory(sample.time_s, cycle.trajectory))
+
+    def _after_blow(self, sample: StateSample, detected: DetectedBlow) -> ProgramEvent:
+        setpoint = self._setpoint
+        start = self._strike_height_m if self._strike_height_m is not None else self._commanded_lift_m
+        # The model's energy for the lift the request wanted: whatever made the blow differ
+        # (model error, a strike from a little above or below) is what the ratio corrects.
+        model = setpoint.prediction.energy_j
+        before = self.workpiece_height_m
+        after = min(max(detected.workpiece_height_m, 1e-3), before)
+        record = BlowRecord(len(self.blows), detected.impact_time_s, self._requested_j,
+                            detected.energy_j, start, detected.impact_velocity_mps,
+                            after, before, model, self._commanded_lift_m, self.policy.pass_index)
+        self.blows.append(record)
+        # Two corrections for the next blow's lift: the energy ratio, and the offset between
+        # where the strike really began and the commanded lift.
+        self.learner.observe(model, detected.energy_j, start)
+        self.lift_learner.observe(self._commanded_lift_m, start)
+        self.policy.observe(record)
+        self.workpiece_height_m = after
+        try:
+            self._next = None if self._stop_requested else self._next_blow()
+        except RequestRefused as refusal:
+            self._next = None
+            self.message = f"next blow refused: {refusal}"
+        if self._next is None:
+            target = self._rest_height_m
+        else:
+            target = self._command_lift_m(self._next[1])
+        target = max(target, after + MIN_CLEARANCE_M)
+        trajectory = return_trajectory(sample.ram_position_m, target, self.config.cycle)
+        self.phase = "returning"
+        self._reference_end_m = target
+        self._phase_end_s = sample.time_s + trajectory.duration_s + (RETURN_SETTLE_S if self._next is None else 0.0)
+        return ProgramEvent(trajectory=TimedTrajectory(sample.time_s, trajectory), blow=record)

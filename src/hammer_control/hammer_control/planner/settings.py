@@ -1,0 +1,76 @@
+"""From the planner's parameter values to a configured program (no rclpy).
+
+The node hands its parameter dictionary here; the same function checks a parameter change
+(is the request it describes possible?) and builds the program the strike service runs,
+so a request refused at strike time would have been refused as a parameter too.
+"""
+from __future__ import annotations
+
+from dataclasses import replace
+from typing import Any, Mapping
+
+from .energy_model import EnergyModelParams
+from .errors import RequestRefused
+from .learning import DeformationLearner, EnergyLearner, LiftOffsetLearner
+from .pass_schedule import load_pass_schedule
+from .programs import (BlowProgram, ContinuousBlows, EnergyPolicy, ForgeToPass, PassSchedule,
+                       PlannerConfig, SingleBlow)
+from .trajectories import CycleLimits, check_blow_rate, cycle_busy_time_s
+
+ENERGY_PROGRAMS = ("single", "continuous")
+
+
+def planner_config(values: Mapping[str, Any], model: EnergyModelParams) -> PlannerConfig:
+    cycle = replace(CycleLimits(), settle_s=float(values["settle_s"]),
+                    max_speed_mps=float(values["max_speed_mps"]),
+                    max_accel_mps2=float(values["max_accel_mps2"]),
+                    strike_depth_m=float(values["strike_depth_m"]))
+    return PlannerConfig(model=model, cycle=cycle,
+                         energy_learning_gain=float(values["energy_learning_gain"]),
+                         lift_offset_gain=float(values["lift_offset_gain"]),
+                         supply_pressure_pa=float(values["supply_pressure_pa"])).validate()
+
+
+def build_policy(values: Mapping[str, Any]) -> tuple[EnergyPolicy, float]:
+    """The energy policy of the configured program and the workpiece height it starts on."""
+    program = values["program"]
+    workpiece = float(values["workpiece_height_m"])
+    if program == "single":
+        return SingleBlow(float(values["energy_j"])), workpiece
+    if program == "continuous":
+        return ContinuousBlows(float(values["energy_j"]), float(values["blow_rate_per_min"]),
+                               int(values["blow_count"])), workpiece
+    deformation = DeformationLearner(float(values["deformation_resistance_j"]))
+    if program == "forge_to_pass":
+        return ForgeToPass(float(values["target_height_m"]), deformation,
+                           float(values["min_energy_j"]), float(values["max_energy_j"]),
+                           float(values["tolerance_m"])), workpiece
+    if program == "pass_schedule":
+        path = values["pass_schedule_file"]
+        if not path:
+            raise RequestRefused("pass_schedule_file", path, "program pass_schedule needs a file")
+        schedule = load_pass_schedule(path)
+        return PassSchedule(schedule.passes, deformation), schedule.workpiece_height_m
+    raise RequestRefused("program", program, "unknown program")
+
+
+def check_request(values: Mapping[str, Any], config: PlannerConfig) -> None:
+    """RequestRefused if the configured request is impossible (before any ram position)."""
+    policy, workpiece = build_policy(values)
+    policy.check(config, workpiece)
+    if values["program"] == "continuous":
+        from .energy_model import invert_energy
+
+        setpoint = invert_energy(config.model, float(values["energy_j"]), workpiece, config.strike,
+                                 config.supply_pressure_pa)
+        busy = cycle_busy_time_s(setpoint.lift_height_m, setpoint.lift_height_m, workpiece,
+                                 setpoint.prediction.fall_time_s, config.cycle, setpoint.lift_height_m)
+        check_blow_rate(float(values["blow_rate_per_min"]), busy)
+
+
+def build_program(values: Mapping[str, Any], config: PlannerConfig,
+                  energy_learner: EnergyLearner | None = None,
+                  lift_learner: LiftOffsetLearner | None = None) -> BlowProgram:
+    """The program to start; learners carried over keep what earlier programs learned."""
+    policy, workpiece = build_policy(values)
+    return BlowProgram(config, policy, workpiece, energy_learner, lift_learner)

@@ -1,0 +1,182 @@
+"""Ram reference from trajectories, like a trajectory controller (no ROS).
+
+A trajectory is a start time plus points (time_from_start_s, position_m and an
+optional velocity_mps). Sampling at time t:
+- before the first point: linear (or Hermite if the first point has a velocity)
+  from the reference that was active when the trajectory started;
+- between points: cubic Hermite when both points carry a velocity, else linear;
+- after the last point: hold its position (velocity 0).
+A new trajectory replaces the old one from its start time on: until then the old
+one still runs; queued trajectories that start later are dropped.
+An empty trajectory means "hold here" (the caller passes the measured position).
+"""
+
+import math
+from dataclasses import dataclass
+from typing import Optional, Sequence, Tuple
+
+
+class TrajectoryError(ValueError):
+    """A trajectory refused for a stated reason."""
+
+
+@dataclass(frozen=True)
+class TrajectoryPoint:
+    time_from_start_s: float
+    position_m: float
+    velocity_mps: Optional[float] = None
+
+
+@dataclass(frozen=True)
+class RamLimits:
+    min_position_m: float = 0.0
+    max_position_m: float = 1.0
+    max_speed_mps: float = 10.0
+
+
+def validate_points(points: Sequence[TrajectoryPoint], limits: RamLimits):
+    """Raise TrajectoryError unless times increase strictly and values are in range."""
+    prev_t = -math.inf
+    for k, p in enumerate(points):
+        t = p.time_from_start_s
+        if not math.isfinite(t) or t < 0.0:
+            raise TrajectoryError(f"point {k}: time_from_start {t} s must be finite and >= 0")
+        if t <= prev_t:
+            raise TrajectoryError(f"point {k}: time_from_start {t} s does not increase")
+        prev_t = t
+        x = p.position_m
+        if not math.isfinite(x) or not limits.min_position_m <= x <= limits.max_position_m:
+            raise TrajectoryError(
+                f"point {k}: position {x} m outside [{limits.min_position_m}, "
+                f"{limits.max_position_m}] m")
+        v = p.velocity_mps
+        if v is not None and (not math.isfinite(v) or abs(v) > limits.max_speed_mps):
+            raise TrajectoryError(
+                f"point {k}: velocity {v} m/s not finite or beyond {limits.max_speed_mps} m/s")
+
+
+def hermite(t0, x0, v0, t1, x1, v1, t):
+    """Cubic Hermite position and velocity on [t0, t1]."""
+    h = t1 - t0
+    s = (t - t0) / h
+    s2, s3 = s * s, s * s * s
+    h00 = 2 * s3 - 3 * s2 + 1
+    h10 = s3 - 2 * s2 + s
+    h01 = -2 * s3 + 3 * s2
+    h11 = s3 - s2
+    pos = h00 * x0 + h10 * h * v0 + h01 * x1 + h11 * h * v1
+    dh00 = (6 * s2 - 6 * s) / h
+    dh10 = 3 * s2 - 4 * s + 1
+    dh01 = (-6 * s2 + 6 * s) / h
+    dh11 = 3 * s2 - 2 * s
+    vel = dh00 * x0 + dh10 * v0 + dh01 * x1 + dh11 * v1
+    return pos, vel
+
+
+class _Segment:
+    __slots__ = ("start_s", "points", "from_pos", "from_vel", "has_vel")
+
+    def __init__(self, start_s, points, from_pos, from_vel):
+        self.start_s = start_s
+        self.points = points
+        self.from_pos = from_pos
+        self.from_vel = from_vel
+        self.has_vel = all(p.velocity_mps is not None for p in points)
+
+    def sample(self, t):
+        pts = self.points
+        tau = t - self.start_s
+        if tau >= pts[-1].time_from_start_s:
+            return pts[-1].position_m, 0.0
+        # locate the interval [prev, nxt] containing tau; the virtual point 0 is the
+        # reference at the start time.
+        prev_t, prev_x, prev_v = 0.0, self.from_pos, self.from_vel
+        for p in pts:
+            if tau < p.time_from_start_s:
+                if p.time_from_start_s <= prev_t:      # first point at time 0
+                    return p.position_m, p.velocity_mps or 0.0
+                if p.velocity_mps is not None and prev_v is not None:
+                    return hermite(prev_t, prev_x, prev_v, p.time_from_start_s,
+                                   p.position_m, p.velocity_mps, tau)
+                span = p.time_from_start_s - prev_t
+                frac = (tau - prev_t) / span
+                return (prev_x + frac * (p.position_m - prev_x),
+                        (p.position_m - prev_x) / span)
+            prev_t, prev_x, prev_v = p.time_from_start_s, p.position_m, p.velocity_mps
+        return pts[-1].position_m, 0.0   # unreachable: handled above
+
+
+class ReferenceGenerator:
+    """Holds the active and queued trajectories; samples position and velocity."""
+
+    def __init__(self, limits: RamLimits = RamLimits()):
+        self.limits = limits
+        self._segments = []          # sorted by start time
+
+    @property
+    def active(self):
+        return bool(self._segments)
+
+    def clear(self):
+        self._segments = []
+
+    def hold(self, position_m, now_s):
+        """Hold a position from now on (empty trajectory, arming)."""
+        x = float(position_m)
+        if not math.isfinite(x):
+            raise TrajectoryError(f"hold position {x} m is not finite")
+        x = min(max(x, self.limits.min_position_m), self.limits.max_position_m)
+        self._segments = [s for s in self._segments if s.start_s < now_s]
+        self._segments.append(_Segment(now_s, (TrajectoryPoint(0.0, x, 0.0),), x, 0.0))
+        self._prune(now_s)
+
+    def set_trajectory(self, start_s, points: Sequence[TrajectoryPoint], now_s,
+                       measured_m=None):
+        """Install a trajectory; raises TrajectoryError (state unchanged) if refused.
+
+        start_s <= now_s (or 0 in ROS) means start now. An empty point list means hold
+        here at measured_m.
+        """
+        if not math.isfinite(start_s):
+            raise TrajectoryError(f"start time {start_s} s is not finite")
+        if not points:
+            if measured_m is None:
+                raise TrajectoryError("empty trajectory but no measured position to hold")
+            self.hold(measured_m, now_s)
+            return
+        points = tuple(points)
+        validate_points(points, self.limits)
+        start_s = max(float(start_s), now_s)
+        if self._segments:
+            from_pos, from_vel = self.sample(start_s)
+        elif measured_m is not None:
+            from_pos, from_vel = float(measured_m), 0.0
+        else:
+            from_pos, from_vel = points[0].position_m, 0.0
+        self._segments = [s for s in self._segments if s.start_s < start_s]
+        self._segments.append(_Segment(start_s, points, from_pos, from_vel))
+        self._prune(now_s)
+
+    def _prune(self, now_s):
+        # Drop segments fully superseded by a later one that has already started.
+        while len(self._segments) > 1 and self._segments[1].start_s <= now_s:
+            self._segments.pop(0)
+
+    def sample(self, t_s) -> Tuple[float, float]:
+        """(position_m, velocity_mps) at time t_s; raises if nothing is active."""
+        segs = self._segments
+        if not segs:
+            raise TrajectoryError("no reference")
+        seg = segs[0]
+        for s in segs:
+            if s.start_s <= t_s:
+                seg = s
+            else:
+                break
+        if seg.start_s > t_s:          # before the first start: hold its from-point
+            return seg.from_pos, 0.0
+        return seg.sample(t_s)
+
+    def advance(self, now_s):
+        """Forget segments that can no longer be sampled (call once per sample)."""
+        self._prune(now_s)

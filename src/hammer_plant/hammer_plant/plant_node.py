@@ -1,0 +1,284 @@
+"""plant_sim: the hammer plant on the ROS graph (thin shell around hammer_plant.model).
+
+Subscribes the servo-valve command; publishes the A/D frame, ground truth (JointState and
+the labelled pressures array), /diagnostics and /clock (simulation time = plant time).
+
+lockstep: sample k is published; the first command received after it is the command for
+sample k: the plant steps one period and publishes sample k+1. If no command arrives
+within ``lockstep_timeout_s`` (wall), a timer steps with the held command and counts a
+late command. Nothing blocks inside a callback, so this runs on EventsExecutor and
+SingleThreadedExecutor alike.
+realtime: a wall-clock timer steps the plant each period with the latest command.
+"""
+from __future__ import annotations
+
+import json
+import sys
+import time
+from array import array
+from pathlib import Path
+
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64, Float64MultiArray
+
+from hammer_msgs_py import labelled
+from hammer_msgs_py.adapters import AdcFrame, HammerState, PlantPressures, ValveCommand
+from hammer_msgs_py.diagnostics import OK, WARN, DiagnosticReport
+from hammer_msgs_py.errors import ContractError
+from hammer_msgs_py.names import SAFE_VALVE_CURRENT_MA, Nodes, Topics
+from hammer_msgs_py.parameters import declare
+from hammer_msgs_py.params_plant_sim import MODE_LOCKSTEP, MODE_REALTIME, PLANT_SIM_PARAMS
+from hammer_msgs_py.qos import CLOCK_QOS, SAMPLE_QOS
+from hammer_msgs_py.runtime import attach_diagnostics, run_node
+from hammer_msgs_py.timeconv import s_to_stamp
+
+from .faults import AdcFaultInjector, AdcFaultSettings
+from .latency import LatencyMonitor
+from .model import HammerPlant
+from .params import PlantParams
+
+_FAULT_PARAMS = ("fault_spike_rate_hz", "fault_spike_amplitude_v", "fault_spike_burst_samples",
+                 "fault_drop_probability", "fault_frozen_sensor")
+
+
+class PlantSimNode(Node):
+    def __init__(self, *, context=None, parameter_overrides=None,
+                 plant_params: PlantParams | None = None) -> None:
+        super().__init__(Nodes.PLANT_SIM, context=context, parameter_overrides=parameter_overrides)
+        self.report = DiagnosticReport(name=f"{Nodes.PLANT_SIM}: plant simulator")
+        for counter in ("samples", "commands_received", "commands_refused", "late_commands",
+                        "frames_dropped", "spiked_samples", "truth_refused", "parameters_refused"):
+            self.report.counters[counter] = 0
+        self._values = declare(self, PLANT_SIM_PARAMS, on_change=self._on_parameters)
+        v = self._values
+        if v["initial_workpiece_height_m"] > v["initial_ram_height_m"]:
+            raise ContractError("initial_workpiece_height_m", v["initial_workpiece_height_m"],
+                                f"must not exceed initial_ram_height_m ({v['initial_ram_height_m']} m)")
+        self.period_s = 1.0 / v["sample_rate_hz"]
+        self.mode = v["mode"]
+        self.plant = HammerPlant(plant_params, seed=v["seed"])
+        try:
+            self.plant.reset(ram_height_m=v["initial_ram_height_m"],
+                             workpiece_height_m=v["initial_workpiece_height_m"],
+                             servo_position_m=v["initial_servo_position_m"])
+        except ValueError as err:
+            raise ContractError("initial_workpiece_height_m", v["initial_workpiece_height_m"], str(err)) from None
+        tr_params = self.plant.params.transducers
+        self._faults = AdcFaultInjector(self._fault_settings(v), seed=v["seed"],
+                                        adc_range_v=(tr_params.adc_min_v, tr_params.adc_max_v))
+        self._apply_plant_faults(v)
+        self._held_ma = SAFE_VALVE_CURRENT_MA  # until a controller speaks
+        self._sequence = 0
+        self._awaiting = False
+        self._started = False
+        self._closed = False
+        self._published_at = time.monotonic()
+        self.last_refusal = ""
+
+        self._adc_pub = self.create_publisher(Float64MultiArray, Topics.ADC, SAMPLE_QOS)
+        self._truth_pub = self.create_publisher(JointState, Topics.PLANT_TRUTH, SAMPLE_QOS)
+        self._pressures_pub = self.create_publisher(Float64MultiArray, Topics.PLANT_PRESSURES, SAMPLE_QOS)
+        self._clock_pub = self.create_publisher(ClockMsg, Topics.CLOCK, CLOCK_QOS)
+        self._adc_labels = AdcFrame.labels()
+        self._adc_msg = labelled.encode(self._adc_labels, [0.0] * len(self._adc_labels))
+        self._pressure_labels = PlantPressures.labels()
+        self._pressures_msg = labelled.encode(self._pressure_labels, [0.0] * len(self._pressure_labels))
+        self._truth_msg = None
+        self._clock_msg = ClockMsg()
+        # Realtime: stamps are wall (ROS) time and /clock is not published; the latency of
+        # each sample's answer is measured when a report file is asked for.
+        self._stamp_offset_s = (self.get_clock().now().nanoseconds * 1e-9
+                                if self.mode == MODE_REALTIME else 0.0)
+        self._latency = LatencyMonitor() if v["latency_report_file"] else None
+        self._latency_from = time.perf_counter() + v["latency_warmup_s"]
+        self._command_sub = self.create_subscription(Float64, Topics.VALVE_COMMAND, self._on_command,
+                                                     SAMPLE_QOS)
+
+        wall = Clock(clock_type=ClockType.STEADY_TIME)
+        if self.mode == MODE_LOCKSTEP:
+            self._timeout_timer = self.create_timer(v["lockstep_timeout_s"], self._on_timeout, clock=wall)
+            self._start_timer = self.create_timer(0.01, self._try_start, clock=wall)
+            self._start_waited_s = 0.0
+        else:
+            self._timeout_timer = None
+            self._start_timer = None
+            self._publish_sample()
+            self.create_timer(self.period_s, self._on_realtime_tick, clock=wall)
+        self._publish_diagnostics = attach_diagnostics(self, self._reports, v["diagnostics_period_s"])
+
+    # ------------------------------------------------------------ parameters
+    @staticmethod
+    def _fault_settings(v: dict) -> AdcFaultSettings:
+        return AdcFaultSettings(spike_rate_hz=v["fault_spike_rate_hz"],
+                                spike_amplitude_v=v["fault_spike_amplitude_v"],
+                                spike_burst_samples=v["fault_spike_burst_samples"],
+                                drop_probability=v["fault_drop_probability"],
+                                frozen=v["fault_frozen_sensor"])
+
+    def _apply_plant_faults(self, v: dict) -> None:
+        self.plant.transducers.set_noise_scale(v["fault_sensor_noise_scale"])
+        self.plant.set_valve_null_offset_ma(v["fault_valve_null_offset_ma"])
+        self.plant.set_supply_pressure_loss(v["fault_supply_pressure_loss"])
+
+    def _on_parameters(self, accepted: dict) -> str | None:
+        merged = dict(self._values)
+        merged.update(accepted)
+        try:
+            settings = self._fault_settings(merged)
+        except ValueError as err:
+            return str(err)  # counted by the contract's validator as a refusal
+        self._values = merged
+        self._faults.settings = settings
+        self._apply_plant_faults(merged)
+        if "lockstep_timeout_s" in accepted and self._timeout_timer is not None:
+            # Recreate the timeout with its new period (a timer's period is fixed).
+            self.destroy_timer(self._timeout_timer)
+            self._timeout_timer = self.create_timer(merged["lockstep_timeout_s"], self._on_timeout,
+                                                    clock=Clock(clock_type=ClockType.STEADY_TIME))
+        return None
+
+    # ------------------------------------------------------------ callbacks
+    def _on_command(self, msg: Float64) -> None:
+        if self._closed:
+            return
+        if self._latency is not None:
+            self._latency.command_received(time.perf_counter())
+        counters = self.report.counters
+        counters["commands_received"] += 1
+        try:
+            self._held_ma = ValveCommand.from_msg(msg).current_ma
+        except ContractError as err:
+            counters["commands_refused"] += 1
+            self.last_refusal = str(err)  # the valve keeps its last good value
+        if self.mode == MODE_LOCKSTEP and self._awaiting:
+            self._advance()
+
+    def _on_timeout(self) -> None:
+        if not self._started or self._closed:
+            return
+        # A timer event queued before the last reset may still arrive: check the real wait.
+        waited = time.monotonic() - self._published_at
+        if self._awaiting and waited >= 0.9 * self._values["lockstep_timeout_s"]:
+            self.report.counters["late_commands"] += 1
+            self._advance()
+
+    def _try_start(self) -> None:
+        # A timer event queued before the timer was destroyed may still arrive: start once.
+        if self._closed or self._started:
+            return
+        self._start_waited_s += 0.01
+        # Matched endpoints (not just discovered ones), so sample 0 is not lost.
+        peers = self._adc_pub.get_subscription_count() > 0 and self._command_sub.get_publisher_count() > 0
+        if peers or self._start_waited_s >= self._values["lockstep_timeout_s"]:
+            self.destroy_timer(self._start_timer)
+            self._start_timer = None
+            self._started = True
+            self._publish_sample()
+            self._timeout_timer.reset()
+
+    def _on_realtime_tick(self) -> None:
+        if self._closed:
+            return
+        self.plant.step(self._held_ma, self.period_s)
+        self._sequence += 1
+        self._publish_sample()
+
+    def _advance(self) -> None:
+        self.plant.step(self._held_ma, self.period_s)
+        self._sequence += 1
+        self._publish_sample()
+        self._timeout_timer.reset()
+
+    # ------------------------------------------------------------ publishing
+    def _publish_sample(self) -> None:
+        plant = self.plant
+        t = plant.time_s + self._stamp_offset_s
+        counters = self.report.counters
+        counters["samples"] += 1
+        if self.mode == MODE_LOCKSTEP:
+            s_to_stamp(t, self._clock_msg.clock)
+            self._clock_pub.publish(self._clock_msg)
+        frame = self._faults.apply(plant.sensor_volts(), self.period_s)
+        counters["spiked_samples"] = self._faults.spiked_samples
+        counters["frames_dropped"] = self._faults.dropped_frames
+        if frame is not None:
+            # array('d') takes rclpy's fast path (a list is checked element by element)
+            self._adc_msg.data = array("d", (t, float(self._sequence), frame[0], frame[1]))
+            self._adc_pub.publish(self._adc_msg)
+        if self._latency is not None and time.perf_counter() >= self._latency_from:
+            self._latency.sample_published(time.perf_counter())
+        if self._truth_due():
+            self._publish_truth(t)
+        self._awaiting = self.mode == MODE_LOCKSTEP
+        self._published_at = time.monotonic()
+
+    def _truth_due(self) -> bool:
+        return self._sequence % self._values["truth_every_n_samples"] == 0
+
+    def _publish_truth(self, t: float) -> None:
+        tr = self.plant.truth
+        try:
+            state = HammerState(t, tr.ram_height_m, tr.ram_velocity_mps, tr.servo_position_m,
+                                tr.servo_velocity_mps)
+            pressures = PlantPressures(t, tr.upper_pressure_pa, tr.lower_pressure_pa,
+                                       tr.accumulator_pressure_pa, tr.servo_chamber_pressure_pa,
+                                       tr.main_spool_m, tr.workpiece_height_m, tr.blow_count,
+                                       tr.last_impact_velocity_mps, tr.last_blow_energy_j)
+            pressures.validate()
+            if self._truth_msg is None:
+                self._truth_msg = state.to_msg()  # builds names and layout once
+            else:
+                state.validate()  # what to_msg checks; then refill the prebuilt message fast
+                s_to_stamp(t, self._truth_msg.header.stamp)
+                self._truth_msg.position = array("d", (state.ram_position_m, state.servo_position_m))
+                self._truth_msg.velocity = array("d", (state.ram_velocity_mps, state.servo_velocity_mps))
+        except ContractError as err:
+            self.report.counters["truth_refused"] += 1
+            self.last_refusal = str(err)
+            return
+        self._truth_pub.publish(self._truth_msg)
+        self._pressures_msg.data = array("d", pressures.values())
+        self._pressures_pub.publish(self._pressures_msg)
+
+    def _reports(self) -> list[DiagnosticReport]:
+        r = self.report
+        r.counters["parameters_refused"] = self.parameter_refusals["refused"]
+        faults = self._faults.settings.active or any(
+            self._values[k] for k in ("fault_valve_null_offset_ma", "fault_supply_pressure_loss")) \
+            or self._values["fault_sensor_noise_scale"] != 1.0
+        problems = r.counters["commands_refused"] or r.counters["late_commands"] or r.counters["truth_refused"]
+        if faults:
+            r.set(WARN, "fault injection active")
+        elif problems:
+            r.set(WARN, f"refused or late commands; last refusal: {self.last_refusal or 'none'}")
+        else:
+            r.set(OK, "ok")
+        r.values.update({"mode": self.mode, "sample_time_s": f"{self.plant.truth.time_s:.4f}",
+                         "sample_rate_hz": str(self._values["sample_rate_hz"]),
+                         "held_command_ma": f"{self._held_ma:.3f}",
+                         "blow_count": str(self.plant.truth.blow_count),
+                         "last_refusal": self.last_refusal or "none"})
+        return [r]
+
+    def close(self) -> None:
+        """Stop stepping (timers cancelled); the node can then be destroyed."""
+        self._closed = True
+        for timer in list(self.timers):
+            timer.cancel()
+        if self._latency is not None:
+            path = Path(self._values["latency_report_file"])
+            path.write_text(json.dumps(self._latency.summary().as_dict(), indent=2) + "\n")
+            self._latency = None
+
+
+def main(argv=None) -> int:
+    return run_node(lambda args: PlantSimNode(), prog="plant_sim",
+                    description="Hydraulic forging-hammer plant simulator (A/D frames, truth, /clock).",
+                    argv=argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

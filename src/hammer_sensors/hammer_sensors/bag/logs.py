@@ -1,0 +1,25 @@
+"""Summary logging that still works once the node's context has shut down."""
+from __future__ import annotations
+
+import sys
+from typing import Iterable
+
+
+def log_lines(node, lines: Iterable[str], ros_logging: bool) -> None:
+    """Log ``lines`` at info level through ROS logging, or straight to stderr when the
+    context is down (after SIGINT/SIGTERM, /rosout can no longer be published).
+
+    The caller decides: ``Context.ok()`` must not be called from an on-shutdown callback,
+    which runs with the context's lock held.
+    """
+    lines = list(lines)
+    if ros_logging:
+        try:
+            for line in lines:
+                node.get_logger().info(line)
+            return
+        except Exception:
+            pass
+    name = node.get_name() if hasattr(node, "get_name") else "bag"
+    for line in lines:
+        print(f"[INFO] [{name}]: {line}", file=sys.stderr, flush=True)

@@ -1,0 +1,194 @@
+"""sensor_driver: A/D frames -> calibrated, filtered, checked /hammer/state (thin ROS shell).
+
+Backends: the ``/hammer/adc`` topic (default) or a bag (``-p source:=bag -p bag_path:=DIR``).
+Every valid frame gives exactly one state, stamped with the frame's sample time, unless
+the health monitor is in ERROR; then the state is withheld and /diagnostics says why.
+Bad frames are refused, counted, and the node keeps running.
+"""
+from __future__ import annotations
+
+import math
+import sys
+import time
+
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+
+from hammer_msgs_py.adapters import AdcFrame, HammerState
+from hammer_msgs_py.diagnostics import DiagnosticReport
+from hammer_msgs_py.errors import ContractError
+from hammer_msgs_py.names import STATE_JOINTS, Nodes, Topics
+from hammer_msgs_py.parameters import declare
+from hammer_msgs_py.params_sensor_driver import SENSOR_DRIVER_PARAMS, SOURCE_BAG
+from hammer_msgs_py.qos import SAMPLE_QOS
+from hammer_msgs_py.runtime import attach_diagnostics, run_node
+
+from .driver_core import CHANNELS, DriverCore, config_from_params
+
+# Immediate diagnostics on a change of state are throttled to this wall interval.
+MIN_DIAGNOSTICS_INTERVAL_S = 0.05
+BAG_TICK_S = 0.001
+# Frames per bag tick: well below the sample QoS depth (50), so a subscriber that keeps
+# up with the tick loses nothing even in as-fast-as-possible replay.
+BAG_BATCH = 10
+
+
+def classify_refusal(err: ContractError) -> tuple[str, str | None, float]:
+    """(counter, channel, value) for a refused A/D frame."""
+    field = err.field
+    if field.endswith(".labels") or field.startswith("layout"):
+        return "refused_labels", None, math.nan
+    if field.endswith(".data"):
+        return "refused_channel_count", None, math.nan
+    channel = next((c for c in CHANNELS if field.endswith(f".{c}_position_v")), None)
+    try:
+        value = float(err.value)
+    except (TypeError, ValueError):
+        value = math.nan
+    if channel is not None and not math.isfinite(value):
+        return "refused_non_finite", channel, value
+    if not math.isfinite(value):
+        return "refused_non_finite", None, value
+    return "refused_value", None, value
+
+
+class SensorDriverNode(Node):
+    def __init__(self, *, context=None, parameter_overrides=None) -> None:
+        super().__init__(Nodes.SENSOR_DRIVER, context=context,
+                         parameter_overrides=parameter_overrides)
+        self._values = declare(self, SENSOR_DRIVER_PARAMS, on_change=self._on_parameters)
+        try:
+            config = config_from_params(self._values)
+        except ValueError as err:
+            raise ContractError("sensor_driver parameters", "", str(err)) from None
+        self.core = DriverCore(config)
+        self.report = DiagnosticReport(name=f"{self.get_name()}: sensor driver")
+        self.last_refusal = ""
+        self._withheld = False
+        self._timed_out = False
+        self._last_immediate_s = -math.inf
+        self._state_msg = JointState(name=list(STATE_JOINTS))
+        self._state_pub = self.create_publisher(JointState, Topics.STATE, SAMPLE_QOS)
+        self._bag = None
+        self._bag_started_s = 0.0
+        wall = Clock(clock_type=ClockType.STEADY_TIME)
+        if self._values["source"] == SOURCE_BAG:
+            from .adc_bag_source import AdcBagSource
+            from .bag.errors import BagError
+
+            try:
+                self._bag = AdcBagSource(self._values["bag_path"], self._values["bag_rate"],
+                                         max_batch=BAG_BATCH)
+            except BagError as err:
+                raise ContractError("bag_path", self._values["bag_path"], str(err)) from None
+            self._bag_started_s = None  # replay starts once /hammer/state has a subscriber
+            self._bag_timer = self.create_timer(BAG_TICK_S, self._on_bag_tick, clock=wall)
+        else:
+            self.create_subscription(Float64MultiArray, Topics.ADC, self._on_adc, SAMPLE_QOS)
+        self._publish_diagnostics = attach_diagnostics(self, self._reports,
+                                                       self._values["diagnostics_period_s"])
+        # The frame timeout is judged on the node clock (simulation time under
+        # use_sim_time), the clock the controller's watchdog uses too.
+        self.create_timer(max(0.005, self._values["frame_timeout_s"] / 2.0), self._on_watch)
+
+    # -- parameters ------------------------------------------------------------------------
+    def _on_parameters(self, accepted: dict) -> str | None:
+        merged = dict(self._values)
+        merged.update(accepted)
+        try:
+            config = config_from_params(merged)
+        except ValueError as err:
+            return str(err)
+        self._values = merged
+        self.core.reconfigure(config)
+        return None
+
+    # -- frames ----------------------------------------------------------------------------
+    def _now_s(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _on_adc(self, msg: Float64MultiArray) -> None:
+        now_s = self._now_s()
+        try:
+            frame = AdcFrame.from_msg(msg)
+        except ContractError as err:
+            counter, channel, value = classify_refusal(err)
+            self.last_refusal = str(err)
+            self.core.refuse(now_s, counter, str(err), channel, value)
+            self._changed()
+            return
+        state = self.core.process(now_s, frame.sample_time_s, frame.sequence,
+                                  frame.ram_position_v, frame.servo_position_v)
+        if state is not None:
+            try:
+                self._state_pub.publish(HammerState(*state).to_msg(self._state_msg))
+            except ContractError as err:  # outside the contract's envelope: not published
+                self.core.health.count("states_refused_by_contract")
+                self.last_refusal = str(err)
+                state = None
+        if (state is None) != self._withheld or self._timed_out:
+            self._withheld = state is None
+            self._timed_out = False
+            self._changed()
+
+    def _on_bag_tick(self) -> None:
+        bag = self._bag
+        if bag is None:
+            return
+        if self._bag_started_s is None:
+            if self._state_pub.get_subscription_count() == 0:
+                return
+            self._bag_started_s = time.monotonic()
+        for msg in bag.due(time.monotonic() - self._bag_started_s):
+            self._on_adc(msg)
+        if bag.finished:
+            self._bag_timer.cancel()
+            self._changed()
+
+    # -- health ----------------------------------------------------------------------------
+    def _on_watch(self) -> None:
+        if self.core.health.timed_out(self._now_s()) and not self._timed_out:
+            self._timed_out = True
+            self._changed()
+
+    def _changed(self) -> None:
+        wall = time.monotonic()
+        if wall - self._last_immediate_s >= MIN_DIAGNOSTICS_INTERVAL_S:
+            self._last_immediate_s = wall
+            self._publish_diagnostics()
+
+    def _reports(self) -> list[DiagnosticReport]:
+        r = self.report
+        level, message = self.core.summary(self._now_s())
+        r.set(level, message)
+        r.counters = dict(self.core.counters)
+        r.counters["parameters_refused"] = self.parameter_refusals["refused"]
+        r.values = {"source": self._values["source"],
+                    "state_published": str(not self._withheld).lower(),
+                    "last_refusal": self.last_refusal or "none"}
+        if self._bag is not None:
+            r.values["bag_frames"] = f"{self._bag.delivered}/{self._bag.frame_count}"
+            r.values["bag_finished"] = str(self._bag.finished).lower()
+            r.values["bag_started"] = str(self._bag_started_s is not None).lower()
+            if self._bag.error:
+                r.values["bag_error"] = self._bag.error
+        return [r]
+
+    def close(self) -> None:
+        for timer in list(self.timers):
+            timer.cancel()
+        if self._bag is not None:
+            self._bag.close()
+
+
+def main(argv=None) -> int:
+    return run_node(lambda args: SensorDriverNode(), prog="sensor_driver",
+                    description="Sensor driver: A/D frames (topic or bag) -> calibrated, filtered "
+                                "/hammer/state with health on /diagnostics.",
+                    argv=argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,227 @@
+"""handle_teleop: the operating handle (or the keyboard) -> ram setpoints (thin ROS shell).
+
+joy mode: subscribes /joy; while the deadman is held and /joy is alive, publishes a
+one-point JointTrajectory on /hammer/reference at ``publish_rate_hz``; a press of the blow
+button publishes one std_msgs/Empty on /hammer/handle/blow_request.
+keyboard mode (``--ros-args -p mode:=keyboard``, in a terminal): arrow keys up/down move
+the setpoint by ``key_step_m``, space requests a blow, q quits.
+Both start where the measured ram is (/hammer/state), bumpless, and are rate limited.
+"""
+from __future__ import annotations
+
+import math
+import os
+import sys
+
+from rclpy.node import Node
+from sensor_msgs.msg import JointState, Joy
+from std_msgs.msg import Empty
+from trajectory_msgs.msg import JointTrajectory
+
+from hammer_msgs_py.adapters import HammerState, JoyInput, ReferenceTrajectory
+from hammer_msgs_py.diagnostics import OK, WARN, DiagnosticReport
+from hammer_msgs_py.errors import ContractError
+from hammer_msgs_py.names import Nodes, Topics
+from hammer_msgs_py.parameters import declare
+from hammer_msgs_py.params_handle_teleop import HANDLE_TELEOP_PARAMS, MODE_KEYBOARD
+from hammer_msgs_py.qos import EVENT_QOS, JOY_QOS, REFERENCE_QOS, SAMPLE_QOS
+from hammer_msgs_py.runtime import attach_diagnostics, run_node
+
+from .teleop_core import JoyMapper, JoyRefused, KeyboardMapper, TeleopConfig, TeleopConfigError
+
+_CONFIG_FIELDS = ("axis_index", "axis_mode", "axis_scale", "axis_center_m", "axis_deadband",
+                  "min_setpoint_m", "max_setpoint_m", "max_rate_mps", "deadman_button",
+                  "blow_button", "joy_timeout_s", "key_step_m", "initial_setpoint_m",
+                  "state_timeout_s")
+REFUSAL_HOLD_S = 2.0
+KEY_HELP = "arrows up/down: move the ram setpoint, space: blow, q: quit"
+
+
+def teleop_config(values: dict) -> TeleopConfig:
+    return TeleopConfig(**{name: values[name] for name in _CONFIG_FIELDS})
+
+
+class HandleTeleopNode(Node):
+    def __init__(self, *, context=None, parameter_overrides=None, key_fd: int | None = None,
+                 on_quit=None, echo=None) -> None:
+        super().__init__(Nodes.HANDLE_TELEOP, context=context,
+                         parameter_overrides=parameter_overrides)
+        self._values = declare(self, HANDLE_TELEOP_PARAMS, on_change=self._on_parameters)
+        try:
+            config = teleop_config(self._values)
+        except TeleopConfigError as err:
+            raise ContractError("handle_teleop parameters", "", str(err)) from None
+        self.keyboard_mode = self._values["mode"] == MODE_KEYBOARD
+        self.mapper = KeyboardMapper(config) if self.keyboard_mode else JoyMapper(config)
+        self.report = DiagnosticReport(name=f"{self.get_name()}: operating handle teleop")
+        for counter in ("joy_received", "joy_refused", "states_refused", "setpoints",
+                        "blow_requests", "keys"):
+            self.report.counters[counter] = 0
+        self.last_refusal = ""
+        self._last_refusal_s = -math.inf
+        self.tick_state = "waiting"
+        self.quit_requested = False
+        self._on_quit = on_quit
+        self._echo = echo
+        self._period_s = 1.0 / self._values["publish_rate_hz"]
+
+        self._ref_pub = self.create_publisher(JointTrajectory, Topics.REFERENCE, REFERENCE_QOS)
+        self._blow_pub = self.create_publisher(Empty, Topics.BLOW_REQUEST, EVENT_QOS)
+        self.create_subscription(JointState, Topics.STATE, self._on_state, SAMPLE_QOS)
+        self._keys = None
+        if self.keyboard_mode:
+            from .keyboard import TerminalKeys
+
+            self._keys = TerminalKeys(sys.stdin.fileno() if key_fd is None else key_fd)
+            if self._echo is None:
+                self._echo = _terminal_echo
+            self._echo(f"handle_teleop keyboard mode: {KEY_HELP}\n")
+        else:
+            self.create_subscription(Joy, Topics.JOY, self._on_joy, JOY_QOS)
+        self.create_timer(self._period_s, self._on_tick)
+        self._last_line = ""
+        self._publish_diagnostics = attach_diagnostics(self, self._reports,
+                                                       self._values["diagnostics_period_s"])
+
+    # -- parameters ------------------------------------------------------------------------
+    def _on_parameters(self, accepted: dict) -> str | None:
+        merged = dict(self._values)
+        merged.update(accepted)
+        try:
+            config = teleop_config(merged)
+        except TeleopConfigError as err:
+            return str(err)
+        self._values = merged
+        self.mapper.config = config
+        self.mapper.shaper.config = config
+        return None
+
+    # -- inputs ----------------------------------------------------------------------------
+    def _now_s(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _refused(self, now_s: float, counter: str, reason: str) -> None:
+        self.report.count(counter)
+        self.last_refusal, self._last_refusal_s = reason, now_s
+
+    def _on_state(self, msg: JointState) -> None:
+        try:
+            state = HammerState.from_msg(msg)
+        except ContractError as err:
+            self._refused(self._now_s(), "states_refused", str(err))
+            return
+        self.mapper.shaper.measured(self._now_s(), state.ram_position_m)
+
+    def _on_joy(self, msg: Joy) -> None:
+        now_s = self._now_s()
+        self.report.count("joy_received")
+        try:
+            joy = JoyInput.from_msg(msg)
+            request = self.mapper.on_joy(now_s, joy.axes, joy.buttons)
+        except ContractError as err:
+            self.report.count("joy_refused")
+            counter = ("refused_axis_range" if err.field.startswith("Joy.axes") else
+                       "refused_button_value" if err.field.startswith("Joy.buttons") else
+                       "refused_value")
+            self._refused(now_s, counter, str(err))
+            return
+        except JoyRefused as err:
+            self.report.count("joy_refused")
+            self._refused(now_s, err.counter, str(err))
+            return
+        if request:
+            self._request_blow()
+
+    def _request_blow(self) -> None:
+        self.report.count("blow_requests")
+        self._blow_pub.publish(Empty())
+
+    # -- output ----------------------------------------------------------------------------
+    def _on_tick(self) -> None:
+        now_s = self._now_s()
+        if self.keyboard_mode:
+            setpoint = self._keyboard_tick(now_s)
+            if self.quit_requested:
+                return
+            self.tick_state = "engaged"
+        else:
+            tick = self.mapper.tick(now_s)
+            setpoint, self.tick_state = tick.setpoint_m, tick.state
+        if setpoint is None:
+            return
+        msg = ReferenceTrajectory(0.0, (self._period_s,), (setpoint,)).to_msg()
+        self._ref_pub.publish(msg)
+        self.report.count("setpoints")
+
+    def _keyboard_tick(self, now_s: float) -> float | None:
+        for key in self._keys.read_keys():
+            self.report.count("keys")
+            if key == "q":
+                self._quit()
+                return None
+            if self.mapper.on_key(now_s, key):
+                self._request_blow()
+        if self._keys.eof:
+            self._quit()
+            return None
+        setpoint = self.mapper.tick(now_s)
+        line = (f"setpoint {setpoint:.3f} m  target {self.mapper.target_m:.3f} m  "
+                f"blows {self.mapper.blow_requests}")
+        if line != self._last_line:
+            self._last_line = line
+            self._echo("\r" + line + "   ")
+        return setpoint
+
+    def _quit(self) -> None:
+        if self.quit_requested:
+            return
+        self.quit_requested = True
+        self._echo("\nquit\n")
+        if self._on_quit is not None:
+            self._on_quit()
+        else:
+            self.context.try_shutdown()
+
+    def _reports(self) -> list[DiagnosticReport]:
+        r = self.report
+        now_s = self._now_s()
+        if self.tick_state == "joy_timeout":
+            r.set(WARN, f"/joy silent for more than {self._values['joy_timeout_s']:g} s: "
+                        "setpoints stopped, holding")
+        elif now_s - self._last_refusal_s <= REFUSAL_HOLD_S:
+            r.set(WARN, f"refused input: {self.last_refusal}")
+        else:
+            r.set(OK, {"engaged": "engaged", "no_deadman": "idle: deadman released",
+                       "waiting": "waiting for /joy"}.get(self.tick_state, self.tick_state))
+        setpoint = self.mapper.shaper.setpoint_m
+        r.values = {"mode": self._values["mode"], "state": self.tick_state,
+                    "setpoint_m": "none" if setpoint is None else f"{setpoint:.4f}",
+                    "last_refusal": self.last_refusal or "none"}
+        r.counters["parameters_refused"] = self.parameter_refusals["refused"]
+        return [r]
+
+    def close(self) -> None:
+        for timer in list(self.timers):
+            timer.cancel()
+        if self._keys is not None:
+            self._keys.close()
+            self._keys = None
+
+
+def _terminal_echo(text: str) -> None:
+    try:
+        os.write(sys.stdout.fileno(), text.encode())
+    except OSError:
+        pass
+
+
+def main(argv=None) -> int:
+    return run_node(lambda args: HandleTeleopNode(), prog="handle_teleop",
+                    description="Operating-handle teleop: /joy (or the keyboard with "
+                                "-p mode:=keyboard) -> ram setpoints on /hammer/reference. "
+                                f"Keyboard: {KEY_HELP}.",
+                    argv=argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,115 @@
+"""Cascade controller core: signs, TC open loop, inner loop, bumpless switching, config."""
+import math
+from dataclasses import fields
+
+import pytest
+
+from hammer_control.controllers import MODES, CascadeController, ControllerConfig
+from hammer_msgs_py.params_controller import CONTROLLER_PARAMS, NODE_ONLY
+
+
+def make(**kw):
+    return CascadeController(ControllerConfig(**kw))
+
+
+@pytest.mark.parametrize("mode", ["pid", "fuzzy_pid"])
+def test_ram_above_reference_strikes_down(mode):
+    c = make(mode=mode)
+    # ram 10 mm above the reference: the spool goes to the strike side (positive).
+    for _ in range(3):
+        current = c.step(0.30, 0.0, 0.31, 0.0)
+    assert c.out.servo_setpoint_m > 0.0 and current > 0.0
+    c = make(mode=mode)
+    for _ in range(3):
+        current = c.step(0.30, 0.0, 0.29, 0.0)
+    assert c.out.servo_setpoint_m < 0.0 and current < 0.0
+
+
+def test_pid_unit_normalisation_kp_100_is_0_1_m_of_spool_per_m():
+    c = make(mode="pid", ki=0.0, kd=0.0, overlap_compensation_m=0.0)
+    c.step(0.30, 0.0, 0.31, 0.0)
+    assert c.out.servo_setpoint_m == pytest.approx(100.0 * 0.01 * 1e-3)
+
+
+def test_inner_servo_loop_is_proportional_and_clamped():
+    c = make(mode="pid", ki=0.0, kd=0.0, overlap_compensation_m=0.0, servo_kp_ma_per_m=2000.0)
+    current = c.step(0.30, 0.0, 0.31, 0.0004)     # setpoint 1 mm, servo at 0.4 mm
+    assert current == pytest.approx(2000.0 * (0.001 - 0.0004))
+    assert c.step(0.30, 0.0, 0.31, -0.03) == 20.0  # far off: clamped at the valve range
+
+
+def test_overlap_compensation_and_its_inverse():
+    c = make(overlap_compensation_m=0.0015, overlap_smoothing_m=0.0005)
+    assert c._compensate(0.002) == pytest.approx(0.0035)
+    assert c._compensate(-0.002) == pytest.approx(-0.0035)
+    assert c._compensate(0.00025) == pytest.approx(0.001)   # linear band: 4x slope
+    assert c._compensate(0.0) == 0.0
+    for x in (-0.004, -0.0005, -0.0001, 0.0, 0.0003, 0.0006, 0.005):
+        assert c._uncompensate(c._compensate(x)) == pytest.approx(x, abs=1e-15)
+
+
+def test_tc_never_reads_the_ram_after_takeover():
+    a, b = make(mode="tc"), make(mode="tc")
+    a.step(0.3, -0.1, 0.5, 0.0)
+    b.step(0.3, -0.1, 0.5, 0.0)
+    outs_a = [a.step(0.3, -0.1, 0.5 - 0.01 * k, 0.0) for k in range(50)]
+    outs_b = [b.step(0.3, -0.1, 0.9, 0.0) for _ in range(50)]   # a wildly different ram
+    assert outs_a == outs_b
+
+
+def test_tc_lever_map_follows_the_requested_speed():
+    c = make(mode="tc", tc_approach_time_s=10.0)
+    c.step(0.3, 0.0, 0.3, 0.0)
+    c.step(0.3, -0.1, 0.3, 0.0)    # 0.1 m/s down (reference and model nearly equal)
+    assert c.out.servo_setpoint_m == pytest.approx(0.0015 + 0.1 * 0.0163, rel=1e-2)
+    c.step(0.3, 0.2, 0.3, 0.0)     # 0.2 m/s up
+    assert c.out.servo_setpoint_m == pytest.approx(-0.0015 - 0.2 * 0.0072, rel=1e-2)
+
+
+@pytest.mark.parametrize("first,second", [("fuzzy_pid", "pid"), ("pid", "fuzzy_pid"),
+                                          ("tc", "pid"), ("tc", "fuzzy_pid")])
+def test_mode_switch_is_bumpless(first, second):
+    c = make(mode=first)
+    for k in range(100):   # a ram lagging a falling reference
+        c.step(0.4 - 0.001 * k, -0.25, 0.41 - 0.0009 * k, 0.002)
+    before = c.out.servo_setpoint_m
+    assert abs(before) > 1e-3
+    c.reconfigure(mode=second)
+    c.step(0.4 - 0.1, -0.25, 0.41 - 0.09, 0.002)
+    assert c.out.servo_setpoint_m == pytest.approx(before, abs=2e-4)
+
+
+def test_base_gain_change_is_bumpless():
+    c = make(mode="pid")
+    for _ in range(50):
+        c.step(0.30, 0.0, 0.32, 0.0)
+    before = c.out.servo_setpoint_m
+    c.reconfigure(kp=300.0, kd=-20.0)
+    c.step(0.30, 0.0, 0.32, 0.0)
+    # the kp jump alone would move the spool by 200 * 0.02 mm = 4 mm
+    assert c.out.servo_setpoint_m == pytest.approx(before, abs=2e-4)
+
+
+@pytest.mark.parametrize("change", [dict(mode="manual"), dict(kp=math.nan), dict(kp=1e9),
+                                    dict(dt_s=0.0), dict(valve_limit_ma=40.0),
+                                    dict(servo_setpoint_limit_m=0.05), dict(scale_kp=-1.0),
+                                    dict(kp=True)])
+def test_bad_configuration_refused_and_nothing_changes(change):
+    c = make()
+    before = c.config
+    with pytest.raises(ValueError):
+        c.reconfigure(**change)
+    assert c.config == before
+
+
+def test_parameter_contract_matches_the_core_config():
+    specs = {s.name: s for s in CONTROLLER_PARAMS}
+    config = ControllerConfig()
+    names = {f.name for f in fields(ControllerConfig)}
+    assert names | set(NODE_ONLY) == set(specs)
+    for name in names:
+        assert specs[name].default == getattr(config, name), name
+        if name != "mode":
+            lo, hi = ControllerConfig.RANGES[name]
+            assert (specs[name].min, specs[name].max) == (lo, hi), name
+    assert tuple(specs["mode"].choices) == MODES

@@ -1,0 +1,184 @@
+"""Programs as state machines: refusals, stop, missed blows, pass schedules end to end."""
+from pathlib import Path
+
+import pytest
+
+from hammer_control.planner.closed_loop import ClosedLoop, run_program
+from hammer_control.planner.errors import RequestRefused
+from hammer_control.planner.learning import DeformationLearner
+from hammer_control.planner.pass_schedule import load_pass_schedule, parse_pass_schedule
+from hammer_control.planner.programs import (BlowProgram, ContinuousBlows, ForgeToPass, PassSchedule,
+                                             PassSpec, PlannerConfig, SingleBlow, StateSample)
+
+REPO = Path(__file__).resolve().parents[1]
+EXAMPLE = REPO / "config" / "pass_schedule_example.yaml"
+CONFIG = PlannerConfig()
+RESISTANCE_J = 150e6 * 0.020 * 0.18
+AT_REST = StateSample(0.0, 0.9, 0.0)
+
+
+def start(policy, workpiece_m=0.18, sample=AT_REST):
+    program = BlowProgram(CONFIG, policy, workpiece_m)
+    return program, program.start(sample)
+
+
+def forge(target_m, **kwargs):
+    return ForgeToPass(target_m, DeformationLearner(RESISTANCE_J), **kwargs)
+
+
+@pytest.mark.parametrize("policy,reason", [
+    (SingleBlow(60e3), "stroke and pressure allow"),
+    (SingleBlow(float("nan")), "finite"),
+    (SingleBlow(-5.0), "> 0"),
+    (SingleBlow(10.0), "lightest"),
+    (ContinuousBlows(10e3, rate_per_min=120.0), "80 blows/min"),
+    (ContinuousBlows(30e3, rate_per_min=75.0), "at most"),
+    (ContinuousBlows(10e3, rate_per_min=float("inf")), "finite"),
+    (ContinuousBlows(10e3, blow_count=-1), "whole number"),
+    (forge(0.0), "below the anvil"),
+    (forge(-0.05), "below the anvil"),
+    (forge(0.19), "above the 0.1800 m workpiece"),
+    (forge(0.15, max_energy_j=50e3), "stroke and pressure allow"),
+    (forge(0.15, min_energy_j=9e3, max_energy_j=5e3), "min_energy_j"),
+    (forge(0.15, tolerance_m=float("nan")), "finite"),
+    (PassSchedule((), DeformationLearner(RESISTANCE_J)), "at least one pass"),
+    (PassSchedule((PassSpec(0.16), PassSpec(0.17)), DeformationLearner(RESISTANCE_J)), "above the"),
+])
+def test_impossible_requests_are_refused_with_their_reason(policy, reason):
+    program = BlowProgram(CONFIG, policy, 0.18)
+    with pytest.raises(RequestRefused, match=reason):
+        program.start(AT_REST)
+    assert program.phase == "idle"  # nothing moved
+
+
+def test_a_workpiece_above_the_ram_is_refused():
+    with pytest.raises(RequestRefused, match="below the stated workpiece"):
+        start(SingleBlow(10e3), workpiece_m=0.5, sample=StateSample(0.0, 0.4, 0.0))
+
+
+def test_the_fastest_allowed_rate_depends_on_the_energy():
+    """Light blows need a short return: 80/min is possible; heavy blows refuse it."""
+    _, event = start(ContinuousBlows(4e3, rate_per_min=80.0, blow_count=2))
+    assert event.trajectory is not None
+    with pytest.raises(RequestRefused, match="at most"):
+        start(ContinuousBlows(28e3, rate_per_min=80.0, blow_count=2))
+
+
+def test_stop_before_the_strike_returns_without_striking():
+    program, event = start(SingleBlow(10e3))
+    strike_at = program._cycle.strike_start_s
+    sample = StateSample(strike_at * 0.3, 0.8, -0.2)
+    event = program.stop(sample)
+    trajectory = event.trajectory.trajectory
+    assert trajectory.knots[-1].position_m == pytest.approx(0.9)  # back to where it started
+    assert min(k.position_m for k in trajectory.knots) >= 0.8 - 1e-9  # never down toward the billet
+    t = sample.time_s
+    while not event.finished:
+        t += 0.004
+        event = program.update(StateSample(t, 0.9, 0.0))
+        assert t < 10.0
+    assert program.blows == [] and "stopped" in program.message
+
+
+def test_no_impact_ends_the_program_after_a_safe_return():
+    """The ram never falls (a dead valve): no blow is invented, the program ends."""
+    program, event = start(ContinuousBlows(10e3, rate_per_min=30.0, blow_count=3))
+    t = 0.0
+    while not event.finished and t < 20.0:
+        t += 0.004
+        event = program.update(StateSample(t, 0.9, 0.0))
+    assert event.finished and program.missed_blows == 1 and program.blows == []
+    assert "no impact" in program.message
+
+
+def test_single_blow_closed_loop_reports_one_blow_and_returns():
+    loop = ClosedLoop(ram_height_m=0.9, workpiece_height_m=0.18)
+    program = BlowProgram(CONFIG, SingleBlow(12e3), 0.18)
+    result = run_program(loop, program, 10.0)
+    assert result.finished and len(result.outcomes) == 1
+    outcome = result.outcomes[0]
+    assert outcome.true_energy_j == pytest.approx(12e3, rel=0.05)  # first blow, no learning yet
+    assert outcome.record.delivered_energy_j == pytest.approx(outcome.true_energy_j, rel=0.01)
+    assert outcome.record.workpiece_height_m == pytest.approx(outcome.true_workpiece_height_m, abs=3e-4)
+    assert loop.plant.truth.ram_height_m == pytest.approx(0.9, abs=0.01)  # back at the start
+
+
+def test_stop_during_continuous_blows_ends_after_the_current_blow():
+    loop = ClosedLoop(ram_height_m=0.9, workpiece_height_m=0.18)
+    program = BlowProgram(CONFIG, ContinuousBlows(10e3, 40.0, 0), 0.18)
+    state = {"stopped": False}
+
+    def stop_after_two(event):
+        if event.blow is not None and event.blow.blow_index == 1 and not state["stopped"]:
+            state["stopped"] = True
+            stop_event = program.stop(loop.sample())
+            assert stop_event.trajectory is None  # the return under way already goes up
+
+    result = run_program(loop, program, 30.0, on_event=stop_after_two)
+    assert result.finished and len(result.outcomes) == 2
+    assert loop.plant.truth.ram_height_m > 0.18 + 0.1
+
+
+def test_example_pass_schedule_runs_end_to_end():
+    schedule = load_pass_schedule(EXAMPLE)
+    loop = ClosedLoop(ram_height_m=0.9, workpiece_height_m=schedule.workpiece_height_m)
+    policy = PassSchedule(schedule.passes, DeformationLearner(RESISTANCE_J))
+    program = BlowProgram(CONFIG, policy, schedule.workpiece_height_m)
+    result = run_program(loop, program, 120.0)
+    assert result.finished
+    assert len(policy.results) == len(schedule.passes)
+    assert all("within tolerance" in line for line in policy.results)
+    assert result.final_workpiece_height_m == pytest.approx(schedule.passes[-1].target_height_m, abs=1e-3)
+    for outcome in result.outcomes:  # every blow within its pass's energy limit (5 % for the loop)
+        assert outcome.true_energy_j <= schedule.passes[outcome.record.pass_index].max_energy_j * 1.05
+
+
+def valid_schedule(**changes):
+    doc = {"kind": "hammer_pass_schedule", "version": 1, "workpiece_height_m": 0.18,
+           "passes": [{"target_height_m": 0.16, "max_energy_j": 20000.0}]}
+    doc.update(changes)
+    return doc
+
+
+@pytest.mark.parametrize("document,reason", [
+    ("not a mapping", "mapping"),
+    (valid_schedule(kind="recipe"), "kind"),
+    (valid_schedule(version=2), "expected 1"),
+    (valid_schedule(colour="red"), "unknown"),
+    (valid_schedule(workpiece_height_m=float("nan")), "finite"),
+    (valid_schedule(workpiece_height_m=2.0), "outside"),
+    (valid_schedule(passes=[]), "non-empty"),
+    (valid_schedule(passes=["fast"]), "mapping"),
+    (valid_schedule(passes=[{"max_energy_j": 1.0}]), "required"),
+    (valid_schedule(passes=[{"target_height_m": -0.01}]), "below the anvil"),
+    (valid_schedule(passes=[{"target_height_m": 0.2}]), "not below"),
+    (valid_schedule(passes=[{"target_height_m": 0.16}, {"target_height_m": 0.165}]), "not below"),
+    (valid_schedule(passes=[{"target_height_m": 0.16, "speed": 3}]), "unknown"),
+    (valid_schedule(passes=[{"target_height_m": 0.16, "min_energy_j": 9e3, "max_energy_j": 2e3}]), "above max"),
+    (valid_schedule(passes=[{"target_height_m": "low"}]), "number"),
+])
+def test_invalid_pass_schedules_are_refused(document, reason):
+    with pytest.raises(RequestRefused, match=reason):
+        parse_pass_schedule(document)
+
+
+def test_corrupt_pass_schedule_files_are_refused(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("passes: [ {target_height_m: 0.1\n")
+    with pytest.raises(RequestRefused, match="not valid YAML"):
+        load_pass_schedule(bad)
+    with pytest.raises(RequestRefused, match="cannot be read"):
+        load_pass_schedule(tmp_path / "missing.yaml")
+
+
+def test_continuous_blows_keep_to_the_rate_and_never_exceed_it():
+    loop = ClosedLoop(ram_height_m=0.9, workpiece_height_m=0.18)
+    program = BlowProgram(CONFIG, ContinuousBlows(5e3, rate_per_min=80.0, blow_count=6), 0.18)
+    result = run_program(loop, program, 30.0)
+    times = [o.record.time_s for o in result.outcomes]
+    intervals = [b - a for a, b in zip(times, times[1:])]
+    assert len(times) == 6
+    assert min(intervals) >= 0.75 - 0.01  # never faster than 80/min (impact times jitter a little)
+    assert 60.0 / (sum(intervals[1:]) / len(intervals[1:])) > 70.0
+    for outcome in result.outcomes[3:]:
+        assert outcome.true_energy_j == pytest.approx(5e3, rel=0.03)

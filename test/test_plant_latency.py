@@ -1,0 +1,40 @@
+"""Latency bookkeeping of the plant in realtime mode."""
+from hammer_plant.latency import LatencyMonitor
+
+
+def test_latency_and_misses_counted():
+    mon = LatencyMonitor()
+    mon.sample_published(0.000)
+    mon.command_received(0.0005)   # 0.5 ms
+    mon.command_received(0.0007)   # duplicate for the same sample: ignored
+    mon.sample_published(0.004)    # no command for this one ...
+    mon.sample_published(0.008)    # ... so this publish counts a miss
+    mon.command_received(0.0095)   # 1.5 ms
+    s = mon.summary()
+    assert s.samples == 3 and s.deadline_misses == 1
+    assert abs(s.latency_max_ms - 1.5) < 1e-9
+    assert abs(s.latency_p50_ms - 1.0) < 1e-9
+
+
+def test_empty_summary_is_nan_not_zero():
+    s = LatencyMonitor().summary()
+    assert s.samples == 0 and s.latency_p99_ms != s.latency_p99_ms
+
+
+def test_realtime_plant_writes_latency_report(ros_context, executor, tmp_path):
+    import json
+
+    from conftest import spin_until
+    from test_plant_node import Responder, make_plant
+
+    report = tmp_path / "latency.json"
+    plant = make_plant(ros_context, mode="realtime", sample_rate_hz=250.0,
+                       latency_report_file=str(report))
+    responder = Responder(ros_context, lambda frame: -5.0)
+    executor.add_node(plant)
+    executor.add_node(responder)
+    assert spin_until(executor, lambda: len(responder.frames) >= 50, 20.0)
+    plant.close()
+    data = json.loads(report.read_text())
+    assert data["samples"] >= 50
+    assert 0.0 < data["latency_p50_ms"] <= data["latency_p99_ms"] <= data["latency_max_ms"]

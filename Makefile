@@ -16,7 +16,7 @@ SOURCES := $(shell find src -type f \( -name '*.py' -o -name 'package.xml' -o -n
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 export MPLBACKEND ?= Agg
 
-.PHONY: setup test run bench docs clean help
+.PHONY: setup test run bench docs results-doc tune clean help
 
 help:
 	@sed -n '2,7p' Makefile
@@ -50,6 +50,14 @@ bench: setup
 
 docs: setup
 	PYTHONPATH=$(SRC_PATH) $(VPY) -m hammer_msgs_py.docgen docs/INTERFACES.md
+
+# docs/RESULTS.md from results/latest (after make run).
+results-doc: setup
+	PYTHONPATH=$(SRC_PATH) $(VPY) -m hammer_control.cell.results_doc results/latest --doc docs/RESULTS.md
+
+# config/pid_tuned.yaml of hammer_control, by the documented optimiser.
+tune: setup
+	PYTHONPATH=$(SRC_PATH) $(VPY) -m hammer_control.cell.tune_pid
 
 clean:
 	rm -rf build install log

@@ -229,9 +229,12 @@ class CascadeController:
         else:
             raw_rate = (error - self._prev_error) / c.dt_s
         self._prev_error = error
+        # ec for the fuzzy tuner: the same low-pass as the PID's derivative.
         tau = c.derivative_tau_s
-        self._ec += (raw_rate - self._ec) * (c.dt_s / (tau + c.dt_s)) if tau > 0 else \
-            raw_rate - self._ec
+        if tau > 0.0:
+            self._ec += (raw_rate - self._ec) * (c.dt_s / (tau + c.dt_s))
+        else:
+            self._ec = raw_rate
         lim = c.servo_setpoint_limit_m
         if c.mode == "tc":
             sp = self._tc_setpoint(ref_m, ref_vel_mps, ram_m)

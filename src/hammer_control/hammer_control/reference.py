@@ -12,6 +12,7 @@ An empty trajectory means "hold here" (the caller passes the measured position).
 """
 
 import math
+from bisect import bisect_right
 from dataclasses import dataclass
 from typing import Optional, Sequence, Tuple
 
@@ -74,11 +75,12 @@ def hermite(t0, x0, v0, t1, x1, v1, t):
 
 
 class _Segment:
-    __slots__ = ("start_s", "points", "from_pos", "from_vel", "has_vel")
+    __slots__ = ("start_s", "points", "times", "from_pos", "from_vel", "has_vel")
 
     def __init__(self, start_s, points, from_pos, from_vel):
         self.start_s = start_s
         self.points = points
+        self.times = [p.time_from_start_s for p in points]  # for bisection: O(log n) per sample
         self.from_pos = from_pos
         self.from_vel = from_vel
         self.has_vel = all(p.velocity_mps is not None for p in points)
@@ -90,20 +92,22 @@ class _Segment:
             return pts[-1].position_m, 0.0
         # locate the interval [prev, nxt] containing tau; the virtual point 0 is the
         # reference at the start time.
-        prev_t, prev_x, prev_v = 0.0, self.from_pos, self.from_vel
-        for p in pts:
-            if tau < p.time_from_start_s:
-                if p.time_from_start_s <= prev_t:      # first point at time 0
-                    return p.position_m, p.velocity_mps or 0.0
-                if p.velocity_mps is not None and prev_v is not None:
-                    return hermite(prev_t, prev_x, prev_v, p.time_from_start_s,
-                                   p.position_m, p.velocity_mps, tau)
-                span = p.time_from_start_s - prev_t
-                frac = (tau - prev_t) / span
-                return (prev_x + frac * (p.position_m - prev_x),
-                        (p.position_m - prev_x) / span)
-            prev_t, prev_x, prev_v = p.time_from_start_s, p.position_m, p.velocity_mps
-        return pts[-1].position_m, 0.0   # unreachable: handled above
+        i = bisect_right(self.times, tau)  # first point later than tau
+        p = pts[i]
+        if i == 0:
+            prev_t, prev_x, prev_v = 0.0, self.from_pos, self.from_vel
+        else:
+            q = pts[i - 1]
+            prev_t, prev_x, prev_v = q.time_from_start_s, q.position_m, q.velocity_mps
+        if p.time_from_start_s <= prev_t:      # first point at time 0
+            return p.position_m, p.velocity_mps or 0.0
+        if p.velocity_mps is not None and prev_v is not None:
+            return hermite(prev_t, prev_x, prev_v, p.time_from_start_s,
+                           p.position_m, p.velocity_mps, tau)
+        span = p.time_from_start_s - prev_t
+        frac = (tau - prev_t) / span
+        return (prev_x + frac * (p.position_m - prev_x),
+                (p.position_m - prev_x) / span)
 
 
 class ReferenceGenerator:

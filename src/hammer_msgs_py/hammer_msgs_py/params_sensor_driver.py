@@ -90,8 +90,13 @@ def _table(values) -> str | None:
 
 
 SENSOR_DRIVER_PARAMS = register(Nodes.SENSOR_DRIVER, (
-    *_channel("ram", 9.0, 0.5, 0.0, 1.0, 0.02, 0.0015, 1.0e5, 12.0, 250.0, 3.0, 0.0, 1.0, 6, 5),
-    *_channel("servo", 150.0, 5.0, -0.03, 0.03, 0.002, 1.0e-4, 1.0e4, 1.5, 300.0, 3.0, 0.004, 0.5, 2, 3),
+    # Reasons for these values: docs/SENSORS.md, "Filter design".
+    *_channel("ram", gain=9.0, offset=0.5, low=0.0, high=1.0, margin=0.02, noise=0.0015,
+              jerk=1.0e5, speed=12.0, accel=250.0, gate=3.0, end_stop_zone=0.0,
+              coast_decay=1.0, confirm_after=6, reacquire=5),
+    *_channel("servo", gain=150.0, offset=5.0, low=-0.03, high=0.03, margin=0.002,
+              noise=1.0e-4, jerk=1.0e4, speed=1.5, accel=300.0, gate=3.0,
+              end_stop_zone=0.004, coast_decay=0.5, confirm_after=2, reacquire=3),
     ParamSpec("frame_timeout_s", 0.1, "no valid A/D frame for longer than this is an ERROR",
               "s", min=1e-3, max=60.0),
     ParamSpec("frozen_timeout_s", 0.5,

@@ -1,27 +1,29 @@
 """Position/velocity estimation of one transducer channel (pure, no ROS).
 
 A constant-acceleration Kalman filter (state: position, velocity, acceleration; white-jerk
-process noise) with three additions for a forging hammer, where the ram really moves at up
-to 9 m/s, stops within milliseconds on the workpiece, and the transducer reading is hit
-by spikes and vibration bursts right then:
+process noise) with additions for a forging hammer, where the ram really moves at up to
+9 m/s, stops within milliseconds on the workpiece, and the transducer reading is hit by
+spikes and vibration bursts right then (docs/SENSORS.md, "Filter design"):
 
-* **Physical gate.**  A reading is accepted when its innovation is within what the ram can
-  physically do in one sample: along the predicted motion, at most the drive
-  acceleration's reach plus ``gate_sigma`` innovation standard deviations; against the
-  motion, additionally the whole predicted travel of the sample (the ram may stop dead on
-  the workpiece) plus a rebound fraction; for a channel that can only stop at its stroke
-  ends (``stop_zones_m``), only there.  A real impact therefore passes, a spike of the
-  same size in the direction of motion, or any spike while the ram is slow, does not.
+* **Physical gate.**  A reading is accepted when its innovation is within what the channel
+  can physically do in one sample: along the predicted motion, ``gate_sigma`` innovation
+  standard deviations plus the drive acceleration's reach; against the motion,
+  additionally the travel predicted since the last accepted reading (the ram may stop dead
+  on the workpiece) plus a rebound fraction; for a channel that can only stop at its
+  stroke ends (``stop_zones_m``), only there.
+* **Impact restart.**  An accepted reading that only a stop explains restarts the filter on
+  it at rest, with the rebound as the velocity's spread.
 * **Manoeuvre adaptation.**  An accepted innovation larger than ``maneuver_nis`` (normalised
-  innovation squared) inflates the predicted covariance by NIS / maneuver_nis (capped), so
-  the filter follows an impact within a sample or two instead of overshooting through the
-  workpiece.
+  innovation squared) inflates the predicted covariance by NIS / maneuver_nis (capped).
+* **Physical prediction.**  The prediction keeps within ``max_speed_mps`` and the end stops
+  (``hard_stops_m``); while coasting the acceleration decays by ``coast_accel_decay``.
 * **Re-acquisition.**  Rejected readings are kept; when the last ``reacquire_samples`` of
   them are mutually consistent (first and second differences within the speed and
-  acceleration limits plus noise) and reachable from the last accepted position at the
-  speed limit, the signal really moved and the filter restarts on them.
-  No accepted reading for longer than ``max_coast_s`` marks the channel as lost: the
-  estimate is then a prediction, not a measurement, and must not be used.
+  acceleration limits plus noise) and reachable from the last accepted state, the signal
+  really moved and the filter restarts on them.  After ``confirm_after_rejects`` rejections
+  in a row only re-acquisition re-enters.  No accepted reading for longer than
+  ``max_coast_s`` marks the channel as lost: the estimate is then a prediction, not a
+  measurement, and must not be used.
 
 Per-sample work is a few dozen float operations on Python scalars: no NumPy, since array
 overhead dominates at this size.

@@ -9,6 +9,8 @@ from hammer_msgs_py.runtime import make_executor, spin_until_shutdown
 from .experiments import ControllerSetup
 from .runner import build_graph, close_nodes
 
+STRIKE_SERVO_LIMIT_M = 0.028
+
 HOW_TO_DRIVE = """\
 cell (realtime): plant_sim, sensor_driver, controller ({mode}), planner, recorder={bag} running.
 The controller starts disarmed (valve at its safe state: the ram rises to the top stop).
@@ -27,7 +29,10 @@ def run_realtime(argv, *, sample_rate_hz: float = 250.0, mode: str = "fuzzy_pid"
     executor = make_executor()
     nodes = []
     try:
-        nodes = build_graph(None, ControllerSetup(mode, mode), initial_ram_height_m=1.0,
+        # A strike needs the full pilot stroke; the tracking experiments keep the narrower
+        # default limit (docs/CONTROL.md, docs/PLANNER.md).
+        setup = ControllerSetup(mode, mode, {"servo_setpoint_limit_m": STRIKE_SERVO_LIMIT_M})
+        nodes = build_graph(None, setup, initial_ram_height_m=1.0,
                             plant_mode="realtime", sample_rate_hz=sample_rate_hz,
                             bag_path=bag_path, workpiece_height_m=0.18)
         for node in nodes:

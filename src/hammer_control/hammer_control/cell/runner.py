@@ -56,8 +56,9 @@ class CellOperator(Node):
     """Arms the controller, sends the reference, and logs what the graph publishes."""
 
     def __init__(self, *, context=None) -> None:
-        super().__init__(CELL_NODE_NAME, context=context,
-                         parameter_overrides=[Parameter("use_sim_time", value=True)])
+        # Wall clock: it times nothing itself (sample times come in the messages), and a
+        # /clock subscription would cost a callback every sample.
+        super().__init__(CELL_NODE_NAME, context=context)
         self.status: dict[int, tuple[float, float, float]] = {}
         self.truth: dict[int, float] = {}
         self.refused = 0

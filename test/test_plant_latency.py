@@ -3,21 +3,34 @@ from hammer_plant.latency import LatencyMonitor
 
 
 def test_latency_and_misses_counted():
-    mon = LatencyMonitor()
+    mon = LatencyMonitor(period_s=0.004)
     mon.sample_published(0.000)
-    mon.command_received(0.0005)   # 0.5 ms
-    mon.command_received(0.0007)   # duplicate for the same sample: ignored
-    mon.sample_published(0.004)    # no command for this one ...
-    mon.sample_published(0.008)    # ... so this publish counts a miss
-    mon.command_received(0.0095)   # 1.5 ms
+    mon.command_received(0.0005)   # 0.5 ms, in time
+    mon.command_received(0.0007)   # nothing pending: not a latency
+    mon.sample_published(0.004)    # never answered ...
+    mon.sample_published(0.0085)   # ... and 4.5 ms old now: a miss
+    mon.command_received(0.0100)   # 1.5 ms for the sample at 8.5 ms
+    mon.sample_published(0.012)
+    mon.command_received(0.0170)   # 5 ms: answered, but after its deadline
     s = mon.summary()
-    assert s.samples == 3 and s.deadline_misses == 1
-    assert abs(s.latency_max_ms - 1.5) < 1e-9
-    assert abs(s.latency_p50_ms - 1.0) < 1e-9
+    assert s.samples == 4 and s.deadline_misses == 2
+    assert abs(s.latency_max_ms - 5.0) < 1e-9
+    assert abs(s.latency_p50_ms - 1.5) < 1e-9
+
+
+def test_catch_up_sample_is_not_a_miss():
+    """A timer catching up publishes two samples within a period; both answered in time."""
+    mon = LatencyMonitor(period_s=0.004)
+    mon.sample_published(0.000)
+    mon.sample_published(0.0005)
+    mon.command_received(0.0010)
+    mon.command_received(0.0015)
+    s = mon.summary()
+    assert s.deadline_misses == 0 and abs(s.latency_max_ms - 1.0) < 1e-9
 
 
 def test_empty_summary_is_nan_not_zero():
-    s = LatencyMonitor().summary()
+    s = LatencyMonitor(period_s=0.004).summary()
     assert s.samples == 0 and s.latency_p99_ms != s.latency_p99_ms
 
 

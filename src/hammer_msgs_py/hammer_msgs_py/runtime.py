@@ -39,22 +39,32 @@ def make_executor(context=None, kind: str | None = None):
 def apply_realtime_priority(priority: int | None = None) -> bool:
     """Run this process under SCHED_FIFO (``priority`` or $HAMMER_RT_PRIORITY); False if not allowed.
 
-    Also freezes the objects allocated so far out of the garbage collector, whose full
-    collections are the largest source of latency outliers in a Python control loop.
+    Applies to the calling thread only (threads started later inherit it).
     """
-    import gc
-
     if priority is None:
         priority = int(os.environ.get(RT_PRIORITY_ENV, "0") or 0)
     if priority <= 0:
         return False
-    gc.collect()
-    gc.freeze()
     try:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(min(priority, 99)))
     except (AttributeError, PermissionError, OSError):
         return False
     return True
+
+
+def quiet_garbage_collector() -> None:
+    """Keep the cyclic garbage collector out of the control loop.
+
+    Objects made during start-up are frozen out of collection, and automatic collection is
+    off: a full collection is the largest source of latency outliers in a Python loop.  The
+    nodes' steady state allocates no reference cycles, so memory stays flat (a realtime
+    process may call gc.collect() itself at a quiet moment).
+    """
+    import gc
+
+    gc.collect()
+    gc.freeze()
+    gc.disable()
 
 
 def spin_until_shutdown(executor, context=None, step_s: float = 0.1) -> None:
@@ -108,7 +118,10 @@ def run_node(make_node: Callable[[argparse.Namespace], object], *, prog: str, de
             return 2
         executor = make_executor(kind=executor_kind)
         executor.add_node(node)
-        apply_realtime_priority()
+        # After start-up: the middleware's own threads keep the normal policy (giving them
+        # SCHED_FIFO too was measured to add stalls of 100 ms and more, docs/ARCHITECTURE.md).
+        if apply_realtime_priority():
+            quiet_garbage_collector()
         spin_until_shutdown(executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

@@ -1,11 +1,13 @@
 """Sample-to-command latency of the control loop, as the plant (the valve) sees it.
 
-For each A/D sample published at wall time t_k, the latency is the time until the first
-valve command that arrives after it.  A sample whose command has not arrived when the next
-sample is due is a deadline miss.  Pure bookkeeping, no ROS.
+Each A/D sample published at wall time t_k is answered by the next valve command not yet
+matched to an earlier sample; its latency is the arrival time minus t_k.  The deadline of a
+sample is one period after it: an answer later than that, or none by the time a newer
+sample is a period old, is a deadline miss.  Pure bookkeeping, no ROS.
 """
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,26 +28,34 @@ class LatencySummary:
 
 
 class LatencyMonitor:
-    def __init__(self, capacity: int = 1_000_000) -> None:
+    def __init__(self, period_s: float, capacity: int = 1_000_000) -> None:
+        if not period_s > 0.0:
+            raise ValueError(f"period_s={period_s!r}: must be > 0")
+        self.period_s = period_s
         self._latencies = np.empty(capacity)
         self._count = 0
-        self._pending_since: float | None = None
+        self._pending: deque[float] = deque()
         self.samples = 0
         self.deadline_misses = 0
 
     def sample_published(self, wall_s: float) -> None:
-        if self._pending_since is not None:
-            self.deadline_misses += 1  # the previous sample got no command in its period
-        self._pending_since = wall_s
+        # Samples still unanswered a period after they were taken have missed their deadline
+        # (an answer arriving later is matched to a newer sample).
+        while self._pending and wall_s - self._pending[0] > self.period_s:
+            self._pending.popleft()
+            self.deadline_misses += 1
+        self._pending.append(wall_s)
         self.samples += 1
 
     def command_received(self, wall_s: float) -> None:
-        if self._pending_since is None:
-            return  # a second command for the same sample: not a latency
+        if not self._pending:
+            return  # an answer to a sample already counted as missed
+        latency = wall_s - self._pending.popleft()
+        if latency > self.period_s:
+            self.deadline_misses += 1
         if self._count < self._latencies.size:
-            self._latencies[self._count] = wall_s - self._pending_since
+            self._latencies[self._count] = latency
             self._count += 1
-        self._pending_since = None
 
     def summary(self) -> LatencySummary:
         lat_ms = self._latencies[:self._count] * 1e3

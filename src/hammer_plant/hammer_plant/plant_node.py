@@ -49,7 +49,7 @@ class PlantSimNode(Node):
                  plant_params: PlantParams | None = None) -> None:
         super().__init__(Nodes.PLANT_SIM, context=context, parameter_overrides=parameter_overrides)
         self.report = DiagnosticReport(name=f"{Nodes.PLANT_SIM}: plant simulator")
-        for counter in ("samples", "commands_received", "commands_refused", "late_commands",
+        for counter in ("samples", "commands_received", "commands_refused", "late_commands", "realtime_overruns",
                         "frames_dropped", "spiked_samples", "truth_refused", "parameters_refused"):
             self.report.counters[counter] = 0
         self._values = declare(self, PLANT_SIM_PARAMS, on_change=self._on_parameters)
@@ -92,7 +92,7 @@ class PlantSimNode(Node):
         # each sample's answer is measured when a report file is asked for.
         self._stamp_offset_s = (self.get_clock().now().nanoseconds * 1e-9
                                 if self.mode == MODE_REALTIME else 0.0)
-        self._latency = LatencyMonitor() if v["latency_report_file"] else None
+        self._latency = LatencyMonitor(self.period_s) if v["latency_report_file"] else None
         self._latency_from = time.perf_counter() + v["latency_warmup_s"]
         self._command_sub = self.create_subscription(Float64, Topics.VALVE_COMMAND, self._on_command,
                                                      SAMPLE_QOS)
@@ -105,6 +105,7 @@ class PlantSimNode(Node):
         else:
             self._timeout_timer = None
             self._start_timer = None
+            self._realtime_start = time.monotonic()
             self._publish_sample()
             self.create_timer(self.period_s, self._on_realtime_tick, clock=wall)
         self._publish_diagnostics = attach_diagnostics(self, self._reports, v["diagnostics_period_s"])
@@ -182,8 +183,18 @@ class PlantSimNode(Node):
     def _on_realtime_tick(self) -> None:
         if self._closed:
             return
-        self.plant.step(self._held_ma, self.period_s)
-        self._sequence += 1
+        # Integrate against the wall clock: a late tick advances the model by every period
+        # that fell due, then publishes the newest sample only, as a controller reading a
+        # free-running A/D card would see it (the sequence number tells the driver what it
+        # missed); the skipped samples are counted as realtime overruns.
+        due = int((time.monotonic() - self._realtime_start) / self.period_s) - self._sequence
+        if due < 1:
+            return
+        for _ in range(due):
+            self.plant.step(self._held_ma, self.period_s)
+        self._sequence += due
+        if due > 1:
+            self.report.count("realtime_overruns", due - 1)
         self._publish_sample()
 
     def _advance(self) -> None:

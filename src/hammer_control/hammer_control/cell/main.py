@@ -36,6 +36,8 @@ def _add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="where results/<timestamp>/ is created (default: results)")
     parser.add_argument("--no-bag", action="store_true", help="do not record bags of the runs")
     parser.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    parser.add_argument("--no-planner-evaluation", action="store_true",
+                        help="skip the planner's closed-loop energy evaluation")
     parser.add_argument("--sample-rate-hz", type=float, default=250.0, choices=(250.0, 1000.0))
 
 
@@ -45,11 +47,12 @@ def main(argv=None) -> int:
         from .realtime import run_realtime
 
         return run_realtime(argv, sample_rate_hz=args.sample_rate_hz)
-    from .session import run_session
+    from .suite import run_suite
 
-    return run_session(experiments=args.experiments, controllers=args.controllers,
+    return run_suite(experiments=args.experiments, controllers=args.controllers,
                        results_dir=args.results_dir, record_bags=not args.no_bag,
-                       figures=not args.no_figures, sample_rate_hz=args.sample_rate_hz)
+                       figures=not args.no_figures, sample_rate_hz=args.sample_rate_hz,
+                       planner_evaluation=not args.no_planner_evaluation)
 
 
 if __name__ == "__main__":

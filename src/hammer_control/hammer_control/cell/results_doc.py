@@ -84,6 +84,16 @@ def render(results: Path, figure_dir_rel: str) -> str:
          "forging experiments here; the lines above say where it does and where it does not. The "
          "paper's ordering (fuzzy-PID best) is reproduced only where the lines above say so."),
         "",
+        "Reading: the paper's gains (kp 100, ki 200, kd -5) are far from what this plant allows,",
+        "and the rule table only nudges them (kp by at most +-30 % of its scale): fuzzy-PID stays",
+        "close to the paper-gain PID it starts from, a little better on the slow constant-forging",
+        "reference and no better on the fast one. A PID whose gains were optimised once for the",
+        "plant beats both by a wide margin, and TC looks excellent only because the simulated",
+        "valve is exactly the lever map TC assumes (with the map 25 % off it is several times",
+        "worse, see docs/CONTROL.md). The search over the fuzzy quantisation and scale factors",
+        "with the rule table fixed, and why the table's kp action hurts on the rising reversal,",
+        "are in docs/CONTROL.md.",
+        "",
         "## Figures",
         "",
     ]

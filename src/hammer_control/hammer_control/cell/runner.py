@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import rclpy
+from rclpy.logging import LoggingSeverity
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
@@ -131,7 +132,10 @@ def build_graph(context, controller: ControllerSetup, *, initial_ram_height_m: f
     if bag_path is not None:
         from hammer_sensors.bag.recorder_node import BagRecorder
 
-        nodes.append(BagRecorder(bag_path, context=context, parameter_overrides=params(sim)))
+        recorder = BagRecorder(bag_path, context=context, parameter_overrides=params(sim))
+        # The per-topic counts are in the bag's metadata; one progress line per run is enough.
+        recorder.get_logger().set_level(LoggingSeverity.WARN)
+        nodes.append(recorder)
     return nodes
 
 

@@ -1,15 +1,11 @@
 """The planner's refusal: a request the hammer cannot or must not carry out."""
 from __future__ import annotations
 
+from hammer_msgs_py.errors import ContractError
 
-class RequestRefused(ValueError):
+
+class RequestRefused(ContractError):
     """An impossible or invalid request; ``reason`` is what the operator is told."""
-
-    def __init__(self, field: str, value: object, reason: str) -> None:
-        self.field = field
-        self.value = value
-        self.reason = reason
-        super().__init__(f"{field}={value!r}: {reason}")
 
 
 def require_finite(field: str, value: object) -> float:

@@ -1,6 +1,6 @@
 """Closed-loop evaluation of the planner: energy accuracy and forge-to-pass height error.
 
-    python -m hammer_control.planner.evaluate [--out results/latest] [--quick]
+    python -m hammer_control.planner.evaluate [--out DIR] [--quick]   # DIR: default results/latest
 
 Runs the plant core, the sensor driver core (A/D volts -> filtered state), the cascade
 controller (fuzzy-PID, the project's default, with the spool limit a strike needs) and
@@ -31,6 +31,7 @@ from pathlib import Path
 
 from hammer_plant.params import PlantParams, with_changes
 
+from ..results_dir import latest_results_dir
 from .calibration import fit_energy_model, measured_from_records, save_calibration
 from .closed_loop import ClosedLoop, run_program
 from .energy_model import invert_energy
@@ -255,11 +256,13 @@ def evaluate(out_dir: Path, quick: bool = False) -> dict:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m hammer_control.planner.evaluate",
                                      description=__doc__.split("\n\n")[0])
-    parser.add_argument("--out", type=Path, default=REPO / "results" / "latest",
-                        help="directory for planner.json and planner.md")
+    parser.add_argument("--out", type=Path, default=None,
+                        help="directory for planner.json and planner.md "
+                             "(default: the one results/latest points at)")
     parser.add_argument("--quick", action="store_true", help="fewer levels and runs (smoke test)")
     args = parser.parse_args(argv)
-    report = evaluate(args.out, args.quick)
+    out = args.out if args.out is not None else latest_results_dir(REPO / "results")
+    report = evaluate(out, args.quick)
     print(summary_markdown(report))
     ok = report["energy_mae_pct"] <= 3.0 and report["pass_height_error_mm"] <= 1.0
     return 0 if ok and math.isfinite(report["energy_mae_pct"]) else 1

@@ -26,6 +26,7 @@ from hammer_msgs_py.parameters import declare
 from hammer_msgs_py.qos import CLOCK_QOS
 from hammer_msgs_py.runtime import attach_diagnostics
 
+from .lifecycle import ClosesOnShutdown
 from .errors import BagError
 from .logs import log_lines
 from .msgtypes import message_class
@@ -46,7 +47,7 @@ def _clock_msg(ns: int) -> Clock:
     return msg
 
 
-class BagPlayer(Node):
+class BagPlayer(ClosesOnShutdown, Node):
     """Replays the bag at ``bag``; see the module docstring."""
 
     def __init__(self, bag: str | Path, *, rate: float | None = None, loop: bool = False,
@@ -310,22 +311,3 @@ class BagPlayer(Node):
             total = sum(self.counts.values())
             lines = [f"played {total} messages"] + [f"  {t}  {n}" for t, n in sorted(self.counts.items())]
             log_lines(self, lines, self._ros_logging())
-
-    def _on_context_shutdown(self) -> None:
-        # Runs inside Context.shutdown(), with the context's lock held.
-        self._context_down = True
-        self.close()
-
-    def _ros_logging(self) -> bool:
-        if getattr(self, "_context_down", False):
-            return False
-        try:
-            return self.context.ok()
-        except Exception:
-            return False
-
-    def destroy_node(self):
-        try:
-            self.close()
-        finally:
-            return super().destroy_node()

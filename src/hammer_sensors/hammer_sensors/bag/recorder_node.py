@@ -26,6 +26,7 @@ from hammer_msgs_py.params_recorder import RECORDER_PARAMS
 from hammer_msgs_py.parameters import declare
 from hammer_msgs_py.runtime import attach_diagnostics
 
+from .lifecycle import ClosesOnShutdown
 from .errors import BagError
 from .logs import log_lines
 from .msgtypes import definition, message_class
@@ -44,7 +45,7 @@ def format_counts(summary: BagSummary) -> list[str]:
     return lines
 
 
-class BagRecorder(Node):
+class BagRecorder(ClosesOnShutdown, Node):
     """Records the selected topics into a bag at ``output``."""
 
     def __init__(self, output: str | Path, selection: TopicSelection | None = None,
@@ -244,24 +245,6 @@ class BagRecorder(Node):
         log_lines(self, format_counts(summary), self._ros_logging())
         return summary
 
-    def _on_context_shutdown(self) -> None:
-        # Runs inside Context.shutdown(), with the context's lock held.
-        self._context_down = True
-        self.close()
-
-    def _ros_logging(self) -> bool:
-        if getattr(self, "_context_down", False):
-            return False
-        try:
-            return self.context.ok()
-        except Exception:
-            return False
-
-    def destroy_node(self):
-        try:
-            self.close()
-        finally:
-            return super().destroy_node()
 
 
 def default_selection() -> TopicSelection:

@@ -1,10 +1,10 @@
-"""A lockstep session: every experiment with every controller, then results and figures."""
+"""The experiment suite in lockstep: every experiment with every controller, then results and figures."""
 from __future__ import annotations
 
 import json
-import time
 from pathlib import Path
 
+from ..results_dir import new_results_dir
 from .experiments import controller_setups, experiment
 from .figures import experiment_figure, summary_figure
 from .report import ResultRow, markdown_table, text_table, write_csv
@@ -12,23 +12,9 @@ from .runner import run_experiment
 from .tune_pid import load_tuned_gains
 
 
-def new_results_dir(results_dir: Path) -> Path:
-    stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime())
-    out = results_dir / stamp
-    suffix = 1
-    while out.exists():
-        out = results_dir / f"{stamp}-{suffix}"
-        suffix += 1
-    out.mkdir(parents=True)
-    latest = results_dir / "latest"
-    if latest.is_symlink() or latest.exists():
-        latest.unlink()
-    latest.symlink_to(out.name)
-    return out
-
-
-def run_session(*, experiments, controllers, results_dir: Path, record_bags: bool = True,
-                figures: bool = True, sample_rate_hz: float = 250.0, progress=None) -> int:
+def run_suite(*, experiments, controllers, results_dir: Path, record_bags: bool = True,
+                figures: bool = True, sample_rate_hz: float = 250.0, planner_evaluation: bool = True,
+                progress=None) -> int:
     if progress is None:
         def progress(line: str) -> None:
             print(line, flush=True)
@@ -73,6 +59,14 @@ def run_session(*, experiments, controllers, results_dir: Path, record_bags: boo
     progress("")
     progress(text_table(rows))
     progress("")
+    if planner_evaluation:
+        from ..planner.evaluate import evaluate
+
+        progress("planner: closed-loop blow-energy evaluation (python -m hammer_control.planner.evaluate) ...")
+        report = evaluate(out)
+        progress(f"planner: energy_mae_pct {report['energy_mae_pct']:.2f} % (target <= 3 %), "
+                 f"pass_height_error_mm {report['pass_height_error_mm']:.3f} mm (target <= 1 mm)"
+                 f" -> {out}/planner.json, planner.md")
     progress(f"results: {out}/indices.csv, indices.md"
              + (", step.png, constant.png, fast.png, summary.png" if figures else "")
              + (", bags/" if record_bags else ""))

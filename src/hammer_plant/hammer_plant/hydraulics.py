@@ -110,3 +110,11 @@ def workpiece_yield_force_n(workpiece_height_m: float, initial_height_m: float, 
     wp = params.workpiece
     return wp.flow_stress_pa * wp.initial_contact_area_m2 * initial_height_m / max(
         workpiece_height_m, wp.minimum_height_m)
+
+
+def cylinder_areas_m2(p) -> tuple[float, float, float, float]:
+    """(A1, A2, A3, A4): main cylinder bore and annulus, servo cylinder piston and annulus."""
+    a1 = circle_area_m2(p.main_cylinder.bore_diameter_m)
+    a3 = circle_area_m2(p.servo_cylinder.piston_diameter_m)
+    return (a1, a1 - circle_area_m2(p.main_cylinder.rod_diameter_m),
+            a3, a3 - circle_area_m2(p.servo_cylinder.rod_diameter_m))

@@ -119,10 +119,7 @@ class HammerPlant:
         self.params = params if params is not None else PlantParams()
         self.seed = int(seed)
         p = self.params
-        self._a1 = hy.circle_area_m2(p.main_cylinder.bore_diameter_m)
-        self._a2 = self._a1 - hy.circle_area_m2(p.main_cylinder.rod_diameter_m)
-        self._a3 = hy.circle_area_m2(p.servo_cylinder.piston_diameter_m)
-        self._a4 = self._a3 - hy.circle_area_m2(p.servo_cylinder.rod_diameter_m)
+        self._a1, self._a2, self._a3, self._a4 = hy.cylinder_areas_m2(p)
         self._kq = hy.servo_flow_gain(p)
         self._p30 = (self._a4 * p.servo_valve.supply_pressure_pa + p.servo_cylinder.load_force_n) / self._a3
         self._zoh_cache: dict[float, tuple[float, ...]] = {}

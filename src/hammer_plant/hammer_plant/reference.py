@@ -29,10 +29,7 @@ class ReferencePlant:
         self.substep_s = float(substep_s)
         self.laminar_drop_pa = float(laminar_drop_pa)
         p = self.params
-        self._a1 = hy.circle_area_m2(p.main_cylinder.bore_diameter_m)
-        self._a2 = self._a1 - hy.circle_area_m2(p.main_cylinder.rod_diameter_m)
-        self._a3 = hy.circle_area_m2(p.servo_cylinder.piston_diameter_m)
-        self._a4 = self._a3 - hy.circle_area_m2(p.servo_cylinder.rod_diameter_m)
+        self._a1, self._a2, self._a3, self._a4 = hy.cylinder_areas_m2(p)
         self._kq = hy.servo_flow_gain(p)
         sv = p.servo_valve
         self._zoh = _zoh_second_order(2.0 * math.pi * sv.natural_frequency_hz, sv.damping_ratio, self.substep_s)

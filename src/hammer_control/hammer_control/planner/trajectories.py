@@ -98,6 +98,13 @@ class CycleLimits:
     strike_depth_m: float = 0.03  # how far below the workpiece top the strike reference ends
     contact_dwell_s: float = 0.15  # rest on the workpiece after the impact (height measurement)
     impact_timeout_s: float = 0.4  # extra time after the predicted impact before a forced return
+    # The closed loop runs each cycle longer than the reference: the position loop lags the
+    # lift and the return, overshoots and creeps onto the lift height, and the strike waits
+    # for the ram to rest there (the drop sets the energy).  The extra time grows with the
+    # ram's travel and levels off: min(tracking_allowance_s, tracking_lag_s_per_m x travel).
+    # Both are fitted to the closed loop's measured blow rates (docs/PLANNER.md, Results).
+    tracking_lag_s_per_m: float = 2.6
+    tracking_allowance_s: float = 1.0
 
     def validate(self) -> "CycleLimits":
         require_range("cycle.max_speed_mps", self.max_speed_mps, 0.05, 5.0)
@@ -109,6 +116,8 @@ class CycleLimits:
         require_range("cycle.strike_depth_m", self.strike_depth_m, 0.0, 0.2)
         require_range("cycle.contact_dwell_s", self.contact_dwell_s, 0.0, 2.0)
         require_range("cycle.impact_timeout_s", self.impact_timeout_s, 0.01, 5.0)
+        require_range("cycle.tracking_lag_s_per_m", self.tracking_lag_s_per_m, 0.0, 20.0)
+        require_range("cycle.tracking_allowance_s", self.tracking_allowance_s, 0.0, 5.0)
         return self
 
 
@@ -217,15 +226,38 @@ def blow_cycle(start_height_m: float, lift_height_m: float, workpiece_height_m: 
     return BlowCycle(b.build(), strike_start, predicted_impact, return_start)
 
 
-def cycle_busy_time_s(start_height_m: float, lift_height_m: float, workpiece_height_m: float,
-                      fall_time_s: float, limits: CycleLimits, return_height_m: float) -> float:
-    """Shortest blow cycle: lift, settle, fall, dwell, return from the workpiece."""
+def reference_cycle_time_s(start_height_m: float, lift_height_m: float, workpiece_height_m: float,
+                           fall_time_s: float, limits: CycleLimits, return_height_m: float) -> float:
+    """Shortest blow cycle of the reference alone: lift, settle, fall, dwell, return."""
     return (move(start_height_m, lift_height_m, limits) + limits.settle_s + fall_time_s
             + limits.contact_dwell_s + move(workpiece_height_m, return_height_m, limits))
 
 
+def tracking_time_s(travel_m: float, limits: CycleLimits) -> float:
+    """Time per cycle the closed loop needs beyond the reference for ``travel_m`` of lift and return."""
+    return min(limits.tracking_allowance_s, limits.tracking_lag_s_per_m * abs(travel_m))
+
+
+def cycle_busy_time_s(start_height_m: float, lift_height_m: float, workpiece_height_m: float,
+                      fall_time_s: float, limits: CycleLimits, return_height_m: float) -> float:
+    """Shortest blow cycle the closed loop keeps: the reference's plus the tracking time.
+
+    The reference's own timing (lift, settle, fall, dwell, return from the workpiece) is
+    not enough: the ram follows the lift and the return with a lag and must rest at the
+    lift height before the strike, which ``tracking_time_s`` of the travel accounts for.
+    """
+    travel = abs(lift_height_m - start_height_m) + abs(return_height_m - workpiece_height_m)
+    return (reference_cycle_time_s(start_height_m, lift_height_m, workpiece_height_m, fall_time_s,
+                                   limits, return_height_m)
+            + tracking_time_s(travel, limits))
+
+
 def check_blow_rate(rate_per_min: float, busy_time_s: float) -> float:
-    """The period of a blow rate, or RequestRefused if the hammer cannot keep up."""
+    """The period of a blow rate, or RequestRefused if the hammer cannot keep up.
+
+    ``busy_time_s`` is the closed loop's shortest cycle (``cycle_busy_time_s``), so an
+    accepted rate is one the loop achieves, and a refusal names the fastest one.
+    """
     rate = require_range("blow_rate_per_min", rate_per_min, 1e-3, 1e6)
     if rate > MAX_BLOW_RATE_PER_MIN:
         raise RequestRefused("blow_rate_per_min", rate_per_min,
@@ -233,9 +265,15 @@ def check_blow_rate(rate_per_min: float, busy_time_s: float) -> float:
     period = 60.0 / rate
     if busy_time_s > period:
         raise RequestRefused("blow_rate_per_min", rate_per_min,
-                             f"a blow cycle needs {busy_time_s:.2f} s here, so at most "
-                             f"{60.0 / busy_time_s:.1f} blows/min")
+                             f"a blow cycle needs {busy_time_s:.2f} s here in the closed loop "
+                             f"(lift, settle, fall, dwell, return and the ram's tracking lag), "
+                             f"so at most {max_rate_per_min(busy_time_s):.1f} blows/min")
     return period
+
+
+def max_rate_per_min(busy_time_s: float) -> float:
+    """The fastest accepted rate for a cycle of ``busy_time_s`` (rounded down to 0.1/min)."""
+    return min(math.floor(600.0 / busy_time_s) / 10.0, MAX_BLOW_RATE_PER_MIN)
 
 
 def return_trajectory(from_height_m: float, to_height_m: float, limits: CycleLimits) -> RamTrajectory:

@@ -1,4 +1,4 @@
-"""Close-on-shutdown behaviour shared by the bag recorder and player nodes."""
+"""Behaviour shared by the bag recorder and player nodes: closing on shutdown, pause/resume."""
 from __future__ import annotations
 
 
@@ -28,3 +28,19 @@ class ClosesOnShutdown:
             self.close()
         finally:
             return super().destroy_node()
+
+
+class PauseServices:
+    """A node mixin: Trigger handlers for pause and resume; ``RUNNING_WORD`` names the state."""
+
+    RUNNING_WORD = "running"
+
+    def _on_pause(self, request, response):
+        self.pause()
+        response.success, response.message = True, "paused"
+        return response
+
+    def _on_resume(self, request, response):
+        self.resume()
+        response.success, response.message = True, self.RUNNING_WORD
+        return response

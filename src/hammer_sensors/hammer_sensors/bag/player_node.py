@@ -26,7 +26,7 @@ from hammer_msgs_py.parameters import declare
 from hammer_msgs_py.qos import CLOCK_QOS
 from hammer_msgs_py.runtime import attach_diagnostics
 
-from .lifecycle import ClosesOnShutdown
+from .lifecycle import ClosesOnShutdown, PauseServices
 from .errors import BagError
 from .logs import log_lines
 from .msgtypes import message_class
@@ -47,8 +47,10 @@ def _clock_msg(ns: int) -> Clock:
     return msg
 
 
-class BagPlayer(ClosesOnShutdown, Node):
+class BagPlayer(ClosesOnShutdown, PauseServices, Node):
     """Replays the bag at ``bag``; see the module docstring."""
+
+    RUNNING_WORD = "playing"
 
     def __init__(self, bag: str | Path, *, rate: float | None = None, loop: bool = False,
                  topics: Iterable[str] | None = None, remap: Mapping[str, str] | None = None,
@@ -253,16 +255,6 @@ class BagPlayer(ClosesOnShutdown, Node):
             self.done.set()
 
     # -- services ------------------------------------------------------------------
-    def _on_pause(self, request, response):
-        self.pause()
-        response.success, response.message = True, "paused"
-        return response
-
-    def _on_resume(self, request, response):
-        self.resume()
-        response.success, response.message = True, "playing"
-        return response
-
     def _on_toggle(self, request, response):
         (self.resume if self.paused else self.pause)()
         response.success, response.message = True, "paused" if self.paused else "playing"

@@ -26,7 +26,7 @@ from hammer_msgs_py.params_recorder import RECORDER_PARAMS
 from hammer_msgs_py.parameters import declare
 from hammer_msgs_py.runtime import attach_diagnostics
 
-from .lifecycle import ClosesOnShutdown
+from .lifecycle import ClosesOnShutdown, PauseServices
 from .errors import BagError
 from .logs import log_lines
 from .msgtypes import definition, message_class
@@ -45,8 +45,10 @@ def format_counts(summary: BagSummary) -> list[str]:
     return lines
 
 
-class BagRecorder(ClosesOnShutdown, Node):
+class BagRecorder(ClosesOnShutdown, PauseServices, Node):
     """Records the selected topics into a bag at ``output``."""
+
+    RUNNING_WORD = "recording"
 
     def __init__(self, output: str | Path, selection: TopicSelection | None = None,
                  options: StorageOptions | None = None, *,
@@ -184,16 +186,6 @@ class BagRecorder(ClosesOnShutdown, Node):
 
     def resume(self) -> None:
         self.paused = False
-
-    def _on_pause(self, request, response):
-        self.pause()
-        response.success, response.message = True, "paused"
-        return response
-
-    def _on_resume(self, request, response):
-        self.resume()
-        response.success, response.message = True, "recording"
-        return response
 
     def _on_is_paused(self, request, response):
         response.success, response.message = self.paused, "paused" if self.paused else "recording"

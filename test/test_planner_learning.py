@@ -75,7 +75,7 @@ def test_closed_loop_harder_billet_energy_and_pass_height():
     config = PlannerConfig()
     loop = ClosedLoop(harder, ram_height_m=0.9, workpiece_height_m=0.18)
     requested = 18e3
-    result = run_program(loop, BlowProgram(config, ContinuousBlows(requested, 40.0, 4), 0.18), 20.0)
+    result = run_program(loop, BlowProgram(config, ContinuousBlows(requested, 30.0, 4), 0.18), 20.0)
     assert len(result.outcomes) == 4
     assert result.outcomes[3].true_energy_j == pytest.approx(requested, rel=0.03)
 

@@ -92,6 +92,8 @@ def test_strike_without_state_is_refused(cell, executor):
     ({"energy_j": math.nan}, "finite"),
     ({"blow_rate_per_min": 90.0}, "above maximum"),
     ({"program": "continuous", "energy_j": 30e3, "blow_rate_per_min": 75.0}, "at most"),
+    ({"program": "continuous", "energy_j": 12e3, "blow_rate_per_min": 50.0}, "closed loop"),
+    ({"tracking_full_m": 0.05}, "tracking_full_m"),
     ({"program": "forge_to_pass", "target_height_m": 0.2}, "above the"),
     ({"program": "forge_to_pass", "target_height_m": 0.0}, "above the anvil"),
     ({"program": "forge_to_pass", "max_energy_j": 50e3}, "stroke and pressure allow"),

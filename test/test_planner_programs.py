@@ -182,3 +182,26 @@ def test_continuous_blows_keep_to_the_rate_and_never_exceed_it():
     assert 60.0 / (sum(intervals[1:]) / len(intervals[1:])) > 70.0
     for outcome in result.outcomes[3:]:
         assert outcome.true_energy_j == pytest.approx(5e3, rel=0.03)
+
+
+def test_the_fastest_accepted_rate_is_achieved_and_a_faster_one_refused():
+    """The rate check counts the closed loop (lift and return lag, rest at the lift height)."""
+    from hammer_control.planner.energy_model import invert_energy
+    from hammer_control.planner.trajectories import cycle_busy_time_s, max_rate_per_min
+
+    energy = 0.4 * CONFIG.max_energy_j(0.18)
+    setpoint = invert_energy(CONFIG.model, energy, 0.18, CONFIG.strike, CONFIG.supply_pressure_pa)
+    lift = setpoint.lift_height_m
+    busy = cycle_busy_time_s(lift, lift, 0.18, setpoint.prediction.fall_time_s, CONFIG.cycle, lift)
+    fastest = max_rate_per_min(busy)
+    assert fastest < 60.0  # the reference alone would allow more than 60/min here
+    with pytest.raises(RequestRefused, match=f"at most {fastest:.1f} blows/min"):
+        start(ContinuousBlows(energy, rate_per_min=fastest * 1.05, blow_count=2))
+    loop = ClosedLoop(ram_height_m=0.9, workpiece_height_m=0.18)
+    program = BlowProgram(CONFIG, ContinuousBlows(energy, rate_per_min=fastest, blow_count=6), 0.18)
+    result = run_program(loop, program, 30.0)
+    times = [o.record.time_s for o in result.outcomes]
+    assert len(times) == 6
+    achieved = 60.0 * (len(times) - 2) / (times[-1] - times[1])  # after the first interval
+    assert achieved == pytest.approx(fastest, rel=0.02)
+    assert achieved <= fastest * 1.005  # never faster than requested

@@ -1,5 +1,6 @@
 """Blow-cycle trajectories: continuity, limits, rate refusals, the paper's profiles."""
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -7,8 +8,9 @@ import pytest
 from hammer_control.planner.errors import RequestRefused
 from hammer_control.planner.trajectories import (CycleLimits, Knot, MAX_BLOW_RATE_PER_MIN,
                                                  blow_cycle, check_blow_rate, cycle_busy_time_s,
-                                                 hermite, move_duration_s, paper_profile,
-                                                 return_trajectory)
+                                                 hermite, max_rate_per_min, move_duration_s,
+                                                 paper_profile, reference_cycle_time_s,
+                                                 return_trajectory, tracking_time_s)
 
 LIMITS = CycleLimits()
 
@@ -115,6 +117,21 @@ def test_rate_above_cycle_capability_is_refused_with_the_achievable_rate():
     assert achievable * 1.1 < MAX_BLOW_RATE_PER_MIN  # so the refusal below is the plant's
     with pytest.raises(RequestRefused, match="at most"):
         check_blow_rate(achievable * 1.1, busy)
+
+
+def test_cycle_time_counts_the_closed_loop_tracking():
+    """Beyond the reference: none for short travel, growing with it, then a fixed allowance."""
+    assert tracking_time_s(0.0, LIMITS) == 0.0
+    assert tracking_time_s(LIMITS.tracking_onset_m, LIMITS) == 0.0
+    middle = 0.5 * (LIMITS.tracking_onset_m + LIMITS.tracking_full_m)
+    assert tracking_time_s(middle, LIMITS) == pytest.approx(0.5 * LIMITS.tracking_allowance_s)
+    assert tracking_time_s(LIMITS.tracking_full_m + 0.3, LIMITS) == pytest.approx(LIMITS.tracking_allowance_s)
+    reference = reference_cycle_time_s(0.6, 0.6, 0.18, 0.13, LIMITS, 0.6)
+    busy = cycle_busy_time_s(0.6, 0.6, 0.18, 0.13, LIMITS, 0.6)
+    assert busy == pytest.approx(reference + tracking_time_s(0.42, LIMITS))
+    assert max_rate_per_min(busy) <= 60.0 / busy and max_rate_per_min(0.5) == MAX_BLOW_RATE_PER_MIN
+    with pytest.raises(RequestRefused, match="tracking_full_m"):
+        replace(LIMITS, tracking_full_m=LIMITS.tracking_onset_m).validate()
 
 
 @pytest.mark.parametrize("rate", [float("nan"), float("inf"), -5.0, 0.0, "fast"])

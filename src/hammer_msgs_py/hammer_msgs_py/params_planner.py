@@ -53,6 +53,16 @@ PLANNER_PARAMS = register(Nodes.PLANNER, (
               min=0.1, max=100.0),
     ParamSpec("strike_depth_m", 0.03, "strike reference end below the workpiece top", "m",
               min=0.0, max=0.2),
+    ParamSpec("tracking_allowance_s", 1.2,
+              "blow-rate check: closed-loop time per cycle beyond the reference (tracking lag, "
+              "rest at the lift height), reached at tracking_full_m of lift and return travel", "s",
+              min=0.0, max=5.0),
+    ParamSpec("tracking_onset_m", 0.09,
+              "blow-rate check: lift and return travel up to which the loop needs no extra time", "m",
+              min=0.0, max=2.0),
+    ParamSpec("tracking_full_m", 0.40,
+              "blow-rate check: lift and return travel from which the loop needs tracking_allowance_s", "m",
+              min=0.001, max=3.0),
     ParamSpec("diagnostics_period_s", 1.0, "period of the /diagnostics report", "s",
               min=0.05, max=60.0, read_only=True),
 ))

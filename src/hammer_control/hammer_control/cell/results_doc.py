@@ -11,6 +11,7 @@ import shutil
 import sys
 from pathlib import Path
 
+from ..closed_loop import DURATION_S, STEP_START_M, STEP_WINDOW_BAND_M
 from .report import markdown_table, read_csv
 
 FIGURES = ("step.png", "constant.png", "fast.png", "summary.png")
@@ -58,9 +59,10 @@ def render(results: Path, figure_dir_rel: str) -> str:
         "- Imean = mean |e|, Imax = max |e|, Isd = standard deviation of e (mm), e = reference -",
         "  ram position; Ico = mean |valve current| in mA (the paper gives no unit for Ico, so that",
         "  column is not comparable with the paper's).",
-        "- Step: from rest at 0.6 m to 0.3 m; its indices start when the true ram first comes within",
-        "  10 mm of the target (the rise is a commanded stroke, not tracking; the paper's step Imax",
-        "  under 10 mm can only be read that way). Constant and fast forging: 8 s from t = 0.",
+        f"- Step: from rest at {STEP_START_M} m to 0.3 m; its indices start when the true ram first comes",
+        f"  within {STEP_WINDOW_BAND_M * 1e3:g} mm of the target (the rise is a commanded stroke, not tracking;",
+        "  the paper's step Imax under 10 mm can only be read that way). Constant and fast forging:",
+        f"  {DURATION_S['constant']:g} s and {DURATION_S['fast']:g} s from t = 0.",
         "- `pid_paper`: kp 100, ki 200, kd -5 (servo mm per ram m, see docs/CONTROL.md).",
         f"- `pid_tuned`: {tuned.get('kp', float('nan')):.2f} / {tuned.get('ki', float('nan')):.2f} / "
         f"{tuned.get('kd', float('nan')):.3f}, from `python -m hammer_control.cell.tune_pid`"

@@ -12,11 +12,14 @@ separate what the measurement costs.
    saved as ``planner_calibration.yaml``;
 2. energy: for requests of 20, 40, 60, 80 and 100 % of the maximum blow energy on a fresh
    180 mm billet, five blows each; blows 1-3 are learning, blows 4-5 are scored against
-   the plant's own kinetic energy at impact: ``energy_mae_pct``;
+   the plant's own kinetic energy at impact: ``energy_mae_pct`` (at 40/min, or the
+   fastest accepted rate where that is lower);
 3. forge to pass: 180 mm down to 150 mm, tolerance 1 mm, nominal and 30 % harder billet;
    the error is the plant's free workpiece height against the target:
    ``pass_height_error_mm`` (the worse of the two);
-4. the pass schedule example (config/pass_schedule_example.yaml).
+4. the pass schedule example (config/pass_schedule_example.yaml);
+5. blow rate: continuous blows at 20, 40 and 80 % at the fastest rate the planner accepts,
+   requested against achieved, and a request 5 % faster, which must be refused.
 
 Writes ``planner.json`` and ``planner.md`` into ``--out``.
 """
@@ -35,7 +38,9 @@ from ..results_dir import latest_results_dir
 from .calibration import fit_energy_model, measured_from_records, save_calibration
 from .closed_loop import ClosedLoop, run_program
 from .energy_model import invert_energy
-from .trajectories import MAX_BLOW_RATE_PER_MIN, cycle_busy_time_s
+from .errors import RequestRefused
+from .trajectories import cycle_busy_time_s
+from .trajectories import max_rate_per_min as _max_rate_for_cycle
 from .learning import DeformationLearner
 from .pass_schedule import load_pass_schedule
 from .programs import BlowProgram, ContinuousBlows, ForgeToPass, PassSchedule, PlannerConfig, SingleBlow
@@ -84,7 +89,8 @@ def energy_accuracy(config: PlannerConfig, plant: PlantParams, levels=LEVELS) ->
     for level in levels:
         requested = level * top * 0.999  # just inside the limit the request check enforces
         loop = ClosedLoop(plant, ram_height_m=START_HEIGHT_M, workpiece_height_m=BILLET_HEIGHT_M, measured=MEASURED)
-        policy = ContinuousBlows(requested, EVAL_RATE_PER_MIN, LEARNING_BLOWS + SCORED_BLOWS)
+        rate = min(EVAL_RATE_PER_MIN, max_rate_per_min(config, requested))  # heavy blows: their fastest
+        policy = ContinuousBlows(requested, rate, LEARNING_BLOWS + SCORED_BLOWS)
         result = run_program(loop, BlowProgram(config, policy, BILLET_HEIGHT_M), max_time_s=30.0)
         delivered = [o.true_energy_j for o in result.outcomes]
         errors = [100.0 * (e - requested) / requested for e in delivered]
@@ -102,29 +108,44 @@ def energy_accuracy(config: PlannerConfig, plant: PlantParams, levels=LEVELS) ->
 
 
 def max_rate_per_min(config: PlannerConfig, energy_j: float) -> float:
-    """The fastest continuous rate the cycle allows for blows of ``energy_j`` on the billet."""
+    """The fastest continuous rate the planner accepts for blows of ``energy_j`` on the billet."""
     setpoint = invert_energy(config.model, energy_j, BILLET_HEIGHT_M, config.strike, config.supply_pressure_pa)
     busy = cycle_busy_time_s(setpoint.lift_height_m, setpoint.lift_height_m, BILLET_HEIGHT_M,
                              setpoint.prediction.fall_time_s, config.cycle, setpoint.lift_height_m)
-    return min(60.0 / busy, MAX_BLOW_RATE_PER_MIN)
+    return _max_rate_for_cycle(busy)
 
 
-RATE_RUNS = ((0.2, 80.0), (0.4, 60.0), (0.8, 40.0))  # (fraction of max energy, requested rate)
+RATE_LEVELS = (0.2, 0.4, 0.8)  # fractions of the maximum blow energy
+REFUSED_RATE_FACTOR = 1.05  # the refused request: this much above the fastest accepted rate
 
 
-def blow_rate(config: PlannerConfig, plant: PlantParams, runs=RATE_RUNS, blows: int = 8) -> list[dict]:
-    """Requested against achieved rate of continuous blows (the mean interval after the first)."""
+def blow_rate(config: PlannerConfig, plant: PlantParams, levels=RATE_LEVELS, blows: int = 8) -> list[dict]:
+    """Requested against achieved rate of continuous blows at the fastest rate the planner accepts.
+
+    The achieved rate is the mean interval after the first; a request
+    ``REFUSED_RATE_FACTOR`` above the fastest accepted one is refused, with its reason.
+    """
     top = config.max_energy_j(BILLET_HEIGHT_M)
     rows = []
-    for fraction, rate in runs:
+    for fraction in levels:
+        energy = fraction * top * 0.999
+        rate = max_rate_per_min(config, energy)
         loop = ClosedLoop(plant, ram_height_m=START_HEIGHT_M, workpiece_height_m=BILLET_HEIGHT_M, measured=MEASURED)
-        program = BlowProgram(config, ContinuousBlows(fraction * top, rate, blows), BILLET_HEIGHT_M)
+        program = BlowProgram(config, ContinuousBlows(energy, rate, blows), BILLET_HEIGHT_M)
         result = run_program(loop, program, max_time_s=60.0)
         times = [o.record.time_s for o in result.outcomes]
         interval = (times[-1] - times[1]) / (len(times) - 2)
+        refused_rate = round(rate * REFUSED_RATE_FACTOR, 1)
+        try:
+            BlowProgram(config, ContinuousBlows(energy, refused_rate, blows), BILLET_HEIGHT_M).start(loop.sample())
+            refusal = ""
+        except RequestRefused as err:
+            refusal = err.reason
         rows.append({"level_pct": 100.0 * fraction, "requested_rate_per_min": rate,
-                     "achieved_rate_per_min": 60.0 / interval, "late_strikes": program.late_strikes,
-                     "blows": len(times)})
+                     "achieved_rate_per_min": 60.0 / interval,
+                     "achieved_error_pct": 100.0 * (60.0 / interval - rate) / rate,
+                     "late_strikes": program.late_strikes, "blows": len(times),
+                     "refused_rate_per_min": refused_rate, "refusal": refusal})
     return rows
 
 
@@ -192,11 +213,13 @@ def summary_markdown(report: dict) -> str:
         lines.append(f"| {name} | {run['final_height_m'] * 1e3:.3f} | {run['error_mm']:+.3f} | {run['blows']} | "
                      f"{run['outcome']} |")
     if "blow_rate" in report:
-        lines += ["", "| continuous blows (% of max) | requested rate (1/min) | achieved rate (1/min) | late strikes |",
-                  "|---|---|---|---|"]
+        lines += ["", "| continuous blows (% of max) | requested = fastest accepted (1/min) | achieved (1/min) "
+                  "| late strikes | refused request (1/min): reason |", "|---|---|---|---|---|"]
         for row in report["blow_rate"]:
-            lines.append(f"| {row['level_pct']:.0f} | {row['requested_rate_per_min']:.0f} | "
-                         f"{row['achieved_rate_per_min']:.1f} | {row['late_strikes']} of {row['blows']} |")
+            lines.append(f"| {row['level_pct']:.0f} | {row['requested_rate_per_min']:.1f} | "
+                         f"{row['achieved_rate_per_min']:.1f} ({row['achieved_error_pct']:+.1f} %) | "
+                         f"{row['late_strikes']} of {row['blows']} | {row['refused_rate_per_min']:.1f}: "
+                         f"{row['refusal'] or 'accepted'} |")
     if "truth_state" in report:
         t = report["truth_state"]
         lines += ["", f"With the plant's true ram state instead of the sensor chain: energy_mae_pct "

@@ -24,7 +24,10 @@ def planner_config(values: Mapping[str, Any], model: EnergyModelParams) -> Plann
     cycle = replace(CycleLimits(), settle_s=float(values["settle_s"]),
                     max_speed_mps=float(values["max_speed_mps"]),
                     max_accel_mps2=float(values["max_accel_mps2"]),
-                    strike_depth_m=float(values["strike_depth_m"]))
+                    strike_depth_m=float(values["strike_depth_m"]),
+                    tracking_allowance_s=float(values["tracking_allowance_s"]),
+                    tracking_onset_m=float(values["tracking_onset_m"]),
+                    tracking_full_m=float(values["tracking_full_m"]))
     return PlannerConfig(model=model, cycle=cycle,
                          energy_learning_gain=float(values["energy_learning_gain"]),
                          lift_offset_gain=float(values["lift_offset_gain"]),

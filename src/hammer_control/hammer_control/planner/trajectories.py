@@ -101,10 +101,12 @@ class CycleLimits:
     # The closed loop runs each cycle longer than the reference: the position loop lags the
     # lift and the return, overshoots and creeps onto the lift height, and the strike waits
     # for the ram to rest there (the drop sets the energy).  The extra time grows with the
-    # ram's travel and levels off: min(tracking_allowance_s, tracking_lag_s_per_m x travel).
-    # Both are fitted to the closed loop's measured blow rates (docs/PLANNER.md, Results).
-    tracking_lag_s_per_m: float = 2.6
-    tracking_allowance_s: float = 1.0
+    # ram's travel (lift + return): none up to tracking_onset_m, then linearly up to
+    # tracking_allowance_s at tracking_full_m and beyond.  Fitted to the closed loop's
+    # measured blow rates (docs/PLANNER.md, Results).
+    tracking_allowance_s: float = 1.2
+    tracking_onset_m: float = 0.09
+    tracking_full_m: float = 0.40
 
     def validate(self) -> "CycleLimits":
         require_range("cycle.max_speed_mps", self.max_speed_mps, 0.05, 5.0)
@@ -116,8 +118,9 @@ class CycleLimits:
         require_range("cycle.strike_depth_m", self.strike_depth_m, 0.0, 0.2)
         require_range("cycle.contact_dwell_s", self.contact_dwell_s, 0.0, 2.0)
         require_range("cycle.impact_timeout_s", self.impact_timeout_s, 0.01, 5.0)
-        require_range("cycle.tracking_lag_s_per_m", self.tracking_lag_s_per_m, 0.0, 20.0)
         require_range("cycle.tracking_allowance_s", self.tracking_allowance_s, 0.0, 5.0)
+        require_range("cycle.tracking_onset_m", self.tracking_onset_m, 0.0, 2.0)
+        require_range("cycle.tracking_full_m", self.tracking_full_m, self.tracking_onset_m + 1e-3, 3.0)
         return self
 
 
@@ -235,7 +238,9 @@ def reference_cycle_time_s(start_height_m: float, lift_height_m: float, workpiec
 
 def tracking_time_s(travel_m: float, limits: CycleLimits) -> float:
     """Time per cycle the closed loop needs beyond the reference for ``travel_m`` of lift and return."""
-    return min(limits.tracking_allowance_s, limits.tracking_lag_s_per_m * abs(travel_m))
+    span = limits.tracking_full_m - limits.tracking_onset_m
+    share = min(max((abs(travel_m) - limits.tracking_onset_m) / span, 0.0), 1.0)
+    return limits.tracking_allowance_s * share
 
 
 def cycle_busy_time_s(start_height_m: float, lift_height_m: float, workpiece_height_m: float,

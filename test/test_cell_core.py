@@ -1,0 +1,105 @@
+"""The cell's evaluation maths and bookkeeping, without ROS."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from hammer_control.cell.experiments import EXPERIMENTS, experiment
+from hammer_control.cell.indices import tracking_indices
+from hammer_control.cell.report import CSV_COLUMNS, ResultRow, read_csv, write_csv
+from hammer_control.cell.results_doc import verdicts
+from hammer_control.cell.tune_pid import load_tuned_gains
+from hammer_control.results_dir import latest_results_dir, new_results_dir
+from hammer_msgs_py import ContractError
+
+
+def test_indices_against_hand_computed_values():
+    ref = np.array([0.300, 0.300, 0.300, 0.300])
+    pos = np.array([0.298, 0.301, 0.303, 0.300])  # errors +2, -1, -3, 0 mm
+    out = np.array([1.0, -2.0, 3.0, -4.0])
+    i = tracking_indices(ref, pos, out)
+    assert i.imean_mm == pytest.approx(1.5)
+    assert i.imax_mm == pytest.approx(3.0)
+    errors = np.array([2.0, -1.0, -3.0, 0.0])
+    assert i.isd_mm == pytest.approx(math.sqrt(np.mean((errors - errors.mean()) ** 2)))
+    assert i.ico == pytest.approx(2.5)
+    masked = tracking_indices(ref, pos, out, mask=[False, False, True, True])
+    assert masked.imax_mm == pytest.approx(3.0) and masked.samples == 2
+
+
+def test_indices_refuse_mismatched_or_empty_input():
+    with pytest.raises(ValueError, match="length"):
+        tracking_indices([0.3, 0.3], [0.3], [0.0, 0.0])
+    with pytest.raises(ValueError, match="no samples"):
+        tracking_indices([0.3], [0.3], [0.0], mask=[False])
+
+
+def test_step_window_opens_when_the_ram_reaches_the_target():
+    step = experiment("step")
+    ref = np.array([0.6, 0.3, 0.3, 0.3, 0.3, 0.3])       # hold position first, then the step
+    band = step.window_band_m
+    truth = np.array([0.6, 0.55, 0.3 + 3 * band, 0.3 + 0.5 * band, 0.3 - 0.5 * band, 0.3])
+    mask = step.evaluation_mask(ref, truth)
+    assert list(mask) == [False, False, False, True, True, True]
+    constant = experiment("constant")
+    assert constant.evaluation_mask(ref, truth).all()
+
+
+def test_paper_references_start_where_the_plant_starts():
+    for exp in EXPERIMENTS:
+        times, positions, velocities = exp.reference(0.004)
+        assert times[0] == 0.0 and times[-1] == pytest.approx(exp.duration_s)
+        if exp.name != "step":
+            assert positions[0] == pytest.approx(exp.initial_ram_height_m)
+    with pytest.raises(KeyError):
+        experiment("slow")
+
+
+def test_csv_has_the_documented_columns_and_round_trips(tmp_path):
+    rows = [ResultRow("constant", "fuzzy_pid", "truth", tracking_indices([0.3], [0.29], [1.0]))]
+    path = tmp_path / "indices.csv"
+    write_csv(rows, path)
+    assert path.read_text().splitlines()[0].split(",") == list(CSV_COLUMNS)
+    back = read_csv(path)
+    assert back[0].experiment == "constant" and back[0].indices.imax_mm == pytest.approx(10.0)
+
+
+def _row(exp, ctl, imax, isd):
+    from hammer_control.cell.indices import TrackingIndices
+
+    return ResultRow(exp, ctl, "truth", TrackingIndices(1.0, imax, isd, 1.0, 10))
+
+
+def test_verdicts_say_plainly_where_fuzzy_pid_is_not_better():
+    rows = [_row("constant", "fuzzy_pid", 10.0, 5.0), _row("constant", "pid_paper", 11.0, 4.0)]
+    (line,) = verdicts(rows)
+    assert "Imax 10.00 vs 11.00 mm (smaller)" in line and "Isd 5.00 vs 4.00 mm (not smaller)" in line
+
+
+def test_tuned_gains_file_errors_are_clear(tmp_path):
+    with pytest.raises(ContractError, match="missing"):
+        load_tuned_gains(tmp_path / "absent.yaml")
+    corrupt = tmp_path / "corrupt.yaml"
+    corrupt.write_text("gains: [1, 2")
+    with pytest.raises(ContractError, match="corrupt"):
+        load_tuned_gains(corrupt)
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("gains: {kp: .nan, ki: 1.0, kd: 0.0}\n")
+    with pytest.raises(ContractError, match="kp"):
+        load_tuned_gains(bad)
+    assert set(load_tuned_gains()) == {"kp", "ki", "kd"}  # the shipped file loads
+
+
+def test_results_dirs_and_latest_link(tmp_path):
+    first = new_results_dir(tmp_path)
+    second = new_results_dir(tmp_path)
+    assert first != second and (tmp_path / "latest").resolve() == second
+    assert latest_results_dir(tmp_path) == second
+    # A plain results/latest directory (written before any link existed) is carried over.
+    other = tmp_path / "other"
+    (other / "latest").mkdir(parents=True)
+    (other / "latest" / "planner.json").write_text("{}")
+    out = new_results_dir(other)
+    assert (out / "planner.json").exists() and (other / "latest").is_symlink()

@@ -1,0 +1,37 @@
+"""The cell end to end in lockstep, through the real nodes: a short suite writes its results."""
+from __future__ import annotations
+
+import csv
+from dataclasses import replace
+
+import pytest
+
+from hammer_control.cell import suite
+from hammer_control.cell.experiments import EXPERIMENTS
+
+
+@pytest.mark.slow
+def test_short_suite_writes_table_csv_figures_and_bag(tmp_path, monkeypatch):
+    # 1.5 s of the constant-forging reference, two controllers: enough to exercise every stage.
+    short = tuple(replace(e, duration_s=1.5) for e in EXPERIMENTS)
+    monkeypatch.setattr("hammer_control.cell.experiments.EXPERIMENTS", short)
+    lines = []
+    code = suite.run_suite(experiments=["constant"], controllers=["pid_paper", "fuzzy_pid"],
+                           results_dir=tmp_path, planner_evaluation=False, progress=lines.append)
+    assert code == 0
+    out = (tmp_path / "latest").resolve()
+    with open(out / "indices.csv") as handle:
+        rows = list(csv.DictReader(handle))
+    assert {(r["controller"], r["source"]) for r in rows} == {
+        ("pid_paper", "truth"), ("pid_paper", "measured"), ("fuzzy_pid", "truth"), ("fuzzy_pid", "measured")}
+    for r in rows:
+        # Tracking a slow sine from rest: errors are real (non-zero) and bounded.
+        assert 0.0 < float(r["imax_mm"]) < 60.0 and float(r["isd_mm"]) > 0.0
+    assert (out / "constant.png").stat().st_size > 10_000 and (out / "summary.png").exists()
+    assert any(line.startswith("[2/2] constant fuzzy_pid") for line in lines)
+    assert any("paper Imean" in line for line in lines)
+    from rosbags.highlevel import AnyReader
+
+    with AnyReader([out / "bags" / "constant_fuzzy_pid"]) as reader:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+    assert counts["/hammer/servo_valve/command"] == counts["/hammer/adc"] > 300

@@ -103,6 +103,16 @@ def render(results: Path, figure_dir_rel: str) -> str:
         if (results / fig).exists():
             out.append(f"![{fig}]({figure_dir_rel}/{fig})")
             out.append("")
+    planner = results / "planner.json"
+    if planner.exists():
+        report = json.loads(planner.read_text())
+        out += ["## Blow energy (planner)", "",
+                "From the same `make run` (`python -m hammer_control.planner.evaluate`; details in",
+                "`planner.md` beside the results and in docs/PLANNER.md):", "",
+                f"- delivered-energy mean absolute error after three blows of learning, requests of 20-100 % "
+                f"of the maximum: **{report['energy_mae_pct']:.2f} %** (target <= 3 %)",
+                f"- forge-to-pass final-height error: **{report['pass_height_error_mm']:.3f} mm** "
+                "(target <= 1 mm)", ""]
     if timing:
         out += ["## Run time", "", "| experiment | controller | simulated s | loop wall s | x real time |",
                 "|---|---|---|---|---|"]

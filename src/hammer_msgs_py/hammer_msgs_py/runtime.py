@@ -56,7 +56,7 @@ def quiet_garbage_collector() -> None:
     """Keep the cyclic garbage collector out of the control loop.
 
     Objects made during start-up are frozen out of collection, and automatic collection is
-    off: a full collection is the largest source of latency outliers in a Python loop.  The
+    off: a full collection is a known source of latency outliers in a Python loop.  The
     nodes' steady state allocates no reference cycles, so memory stays flat (a realtime
     process may call gc.collect() itself at a quiet moment).
     """
@@ -119,7 +119,7 @@ def run_node(make_node: Callable[[argparse.Namespace], object], *, prog: str, de
         executor = make_executor(kind=executor_kind)
         executor.add_node(node)
         # After start-up: the middleware's own threads keep the normal policy (giving them
-        # SCHED_FIFO too was measured to add stalls of 100 ms and more, docs/ARCHITECTURE.md).
+        # SCHED_FIFO too did not help in measurement, docs/ARCHITECTURE.md).
         if apply_realtime_priority():
             quiet_garbage_collector()
         spin_until_shutdown(executor)

@@ -170,7 +170,8 @@ def test_frozen_channel_error_and_state_stops(ros_context, executor):
     spin_for(executor, 0.05)
     published = len(rig.states)
     assert published < 40
-    assert status_counters(rig.last_diag())["states_withheld"] == str(40 - published)
+    # Every frame is handled already; a report published after that counts each withheld state.
+    assert rig.wait_diag(lambda d: status_counters(d).get("states_withheld") == str(40 - published))
 
 
 def test_out_of_range_error_and_state_stops(ros_context, executor):

@@ -199,8 +199,12 @@ def test_realtime_mode_publishes_on_the_wall_clock(ros_context, executor):
     executor.add_node(responder)
     assert spin_until(executor, lambda: len(responder.frames) >= 20, 20.0)
     assert plant.report.counters["late_commands"] == 0
-    # Stamps are wall time (1 ms apart, to the resolution of a float at ~1.8e9 s).
-    assert responder.frames[1].sample_time_s - responder.frames[0].sample_time_s == pytest.approx(0.001, abs=1e-6)
+    # Stamps are wall time on the sample grid: a tick that comes late takes every period that
+    # fell due and publishes the newest sample, so consecutive frames are a whole number of
+    # periods apart, as their sequence numbers say (to a float's resolution at ~1.8e9 s).
+    for a, b in zip(responder.frames, responder.frames[1:]):
+        assert b.sequence > a.sequence
+        assert b.sample_time_s - a.sample_time_s == pytest.approx(0.001 * (b.sequence - a.sequence), abs=1e-6)
     assert abs(responder.frames[-1].sample_time_s - time.time()) < 5.0
 
 

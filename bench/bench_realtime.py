@@ -48,7 +48,7 @@ def _run(rate_hz: float, domain: int) -> dict:
         plant = subprocess.Popen(
             [sys.executable, "-m", "hammer_plant.plant_node", "--ros-args", "-p", "mode:=realtime",
              "-p", f"sample_rate_hz:={rate_hz}", "-p", f"latency_report_file:={report}",
-             "-p", f"latency_warmup_s:=3.0"], env=env)
+             "-p", "latency_warmup_s:=3.0"], env=env)
         procs.append(plant)
         try:
             time.sleep(4.0)

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field, replace
 
 from .blow_detector import BlowDetector, DetectedBlow, DetectorSettings
 from .energy_model import (EnergyModelParams, StrikeLimits, StrikeSetpoint, invert_energy,
-                           max_energy_j, min_energy_j, predict_blow)
+                           max_energy_j, min_energy_j)
 from .errors import RequestRefused, require_finite, require_range
 from .learning import DeformationLearner, EnergyLearner, LiftOffsetLearner
 from .trajectories import (CycleLimits, RamTrajectory, blow_cycle, check_blow_rate,

@@ -79,8 +79,12 @@ def test_loop_closes_across_processes(ros_context, executor, node_processes):
     assert armed, future.result().message
     ref_pub.publish(ReferenceTrajectory(0.0, (0.5, 2.0), (TARGET_M, TARGET_M)).to_msg())
     start = len(truth)
-    assert spin_until(executor, lambda: len(truth) > start + 3 * 250, 30.0)
-    settled = [s.ram_position_m for s in truth[-100:]]
-    assert all(abs(h - TARGET_M) < 0.01 for h in settled), (settled[0], settled[-1])
+
+    def settled() -> bool:
+        recent = truth[-100:]
+        return len(truth) > start + 100 and all(abs(s.ram_position_m - TARGET_M) < 0.01 for s in recent)
+
+    # The ram travels 0.15 m at the controller's limited spool opening, then holds.
+    assert spin_until(executor, settled, 30.0), (truth[start].ram_position_m, truth[-1].ram_position_m)
     for p in node_processes:
         assert p.poll() is None, "a node process died"

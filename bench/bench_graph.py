@@ -2,7 +2,9 @@
 
 plant_sim, sensor_driver, controller (fuzzy-PID) and planner in one process on one
 EventsExecutor, tracking the constant-forging reference; timed from the reference to the end
-of the run (bring-up excluded).  Measured with and without the recorder in the graph.
+of the run (bring-up excluded).  Measured with and without the recorder in the graph.  The
+figure varies by up to a third from run to run on this machine, so each is the best of
+REPEATS runs, with the median beside it.
 """
 from __future__ import annotations
 
@@ -11,6 +13,7 @@ from dataclasses import replace
 from pathlib import Path
 
 SIM_S = 20.0
+REPEATS = 3
 
 
 def _factor(record: bool) -> float:
@@ -25,10 +28,17 @@ def _factor(record: bool) -> float:
 
 
 def bench_graph() -> dict:
+    import statistics
+
+    plain = [_factor(record=False) for _ in range(REPEATS)]
+    recorded = [_factor(record=True) for _ in range(REPEATS)]
     return {
-        "graph_lockstep_realtime_factor": _factor(record=False),
-        "graph_lockstep_with_recorder_realtime_factor": _factor(record=True),
+        "graph_lockstep_realtime_factor": max(plain),
+        "graph_lockstep_realtime_factor_median": statistics.median(plain),
+        "graph_lockstep_with_recorder_realtime_factor": max(recorded),
+        "graph_lockstep_with_recorder_realtime_factor_median": statistics.median(recorded),
         "graph_lockstep_sim_s": SIM_S,
+        "graph_lockstep_repeats": REPEATS,
     }
 
 

@@ -231,14 +231,18 @@ class PlantSimNode(Node):
 
     def _publish_truth(self, t: float) -> None:
         tr = self.plant.truth
+        # Pressures are for evaluation only: built and sent only while someone listens (the
+        # recorder, an HMI), since they cost a fifth of a lockstep sample.
+        with_pressures = self._pressures_pub.get_subscription_count() > 0
         try:
             state = HammerState(t, tr.ram_height_m, tr.ram_velocity_mps, tr.servo_position_m,
                                 tr.servo_velocity_mps)
-            pressures = PlantPressures(t, tr.upper_pressure_pa, tr.lower_pressure_pa,
-                                       tr.accumulator_pressure_pa, tr.servo_chamber_pressure_pa,
-                                       tr.main_spool_m, tr.workpiece_height_m, tr.blow_count,
-                                       tr.last_impact_velocity_mps, tr.last_blow_energy_j)
-            pressures.validate()
+            if with_pressures:
+                pressures = PlantPressures(t, tr.upper_pressure_pa, tr.lower_pressure_pa,
+                                           tr.accumulator_pressure_pa, tr.servo_chamber_pressure_pa,
+                                           tr.main_spool_m, tr.workpiece_height_m, tr.blow_count,
+                                           tr.last_impact_velocity_mps, tr.last_blow_energy_j)
+                pressures.validate()
             if self._truth_msg is None:
                 self._truth_msg = state.to_msg()  # builds names and layout once
             else:
@@ -251,8 +255,9 @@ class PlantSimNode(Node):
             self.last_refusal = str(err)
             return
         self._truth_pub.publish(self._truth_msg)
-        self._pressures_msg.data = array("d", pressures.values())
-        self._pressures_pub.publish(self._pressures_msg)
+        if with_pressures:
+            self._pressures_msg.data = array("d", pressures.values())
+            self._pressures_pub.publish(self._pressures_msg)
 
     def _reports(self) -> list[DiagnosticReport]:
         r = self.report

@@ -58,32 +58,22 @@ def ros_context():
 @pytest.fixture
 def executor(ros_context):
     """EventsExecutor where it works, SingleThreadedExecutor otherwise; nodes destroyed after."""
-    from hammer_msgs_py.runtime import make_executor
+    from hammer_msgs_py.runtime import close_nodes, make_executor
 
     kind = os.environ.get("HAMMER_TEST_EXECUTOR", "events")
     ex = make_executor(ros_context, kind)
     try:
         yield ex
     finally:
-        for node in list(ex.get_nodes()):
-            ex.remove_node(node)
-            close = getattr(node, "close", None)
-            try:
-                if close is not None:
-                    close()
-            finally:
-                node.destroy_node()
+        close_nodes(ex, ex.get_nodes())
         ex.shutdown()
 
 
 def spin_until(executor, predicate, timeout_s: float = 5.0, step_s: float = 0.01) -> bool:
     """Spin ``executor`` until ``predicate()`` is true or ``timeout_s`` (wall) passes."""
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        executor.spin_once(timeout_sec=step_s)
-    return bool(predicate())
+    from hammer_msgs_py.runtime import spin_until as runtime_spin_until
+
+    return runtime_spin_until(executor, predicate, timeout_s, step_s)
 
 
 def spin_for(executor, duration_s: float, step_s: float = 0.01) -> None:

@@ -41,6 +41,11 @@ def to_array(stamp, reports):
     return msg
 
 
+def level_of(status) -> int:
+    """The level of a received DiagnosticStatus as an int (rclpy gives a one-byte ``bytes``)."""
+    return status.level[0] if isinstance(status.level, bytes) else int(status.level)
+
+
 def status_counters(status) -> dict[str, str]:
     """Key/value pairs of a received DiagnosticStatus, for readers and tests."""
     return {kv.key: kv.value for kv in status.values}

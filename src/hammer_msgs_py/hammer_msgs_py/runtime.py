@@ -4,6 +4,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import time
 from typing import Callable, Sequence
 
 ROS_ARGS_EPILOG = (
@@ -75,6 +76,34 @@ def spin_until_shutdown(executor, context=None, step_s: float = 0.1) -> None:
         executor.spin_once(timeout_sec=step_s)
 
 
+def spin_until(executor, predicate: Callable[[], bool], timeout_s: float,
+               step_s: float = 0.05) -> bool:
+    """Spin ``executor`` until ``predicate()`` is true or ``timeout_s`` of wall time passes."""
+    deadline = time.monotonic() + timeout_s
+    while not predicate():
+        if time.monotonic() >= deadline:
+            return bool(predicate())
+        executor.spin_once(timeout_sec=step_s)
+    return True
+
+
+def close_node(node) -> None:
+    """The node's own ``close()`` if it has one (bags, timers), then destroy it, even if close fails."""
+    close = getattr(node, "close", None)
+    try:
+        if close is not None:
+            close()
+    finally:
+        node.destroy_node()
+
+
+def close_nodes(executor, nodes) -> None:
+    """Take ``nodes`` off ``executor`` and close each (see :func:`close_node`)."""
+    for node in list(nodes):
+        executor.remove_node(node)
+        close_node(node)
+
+
 def split_ros_args(argv: Sequence[str]) -> list[str]:
     """The user arguments of ``argv`` (program name dropped, ROS arguments removed)."""
     from rclpy.utilities import remove_ros_args
@@ -127,10 +156,7 @@ def run_node(make_node: Callable[[argparse.Namespace], object], *, prog: str, de
         pass
     finally:
         if node is not None:
-            close = getattr(node, "close", None)
-            if close is not None:
-                close()
-            node.destroy_node()
+            close_node(node)
         rclpy.try_shutdown()
     return code
 

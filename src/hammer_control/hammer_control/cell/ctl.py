@@ -7,10 +7,10 @@
 from __future__ import annotations
 
 import sys
-import time
 
 from hammer_msgs_py import ContractError, Services, Topics
-from hammer_msgs_py.runtime import parse_args
+from hammer_msgs_py.diagnostics import LEVEL_NAMES, level_of
+from hammer_msgs_py.runtime import parse_args, spin_until
 
 COMMANDS = {
     "arm": (Services.ARM, True),
@@ -28,24 +28,17 @@ def _add_arguments(parser) -> None:
                         help="how long to wait for the service or topic (default 10 s)")
 
 
-def _wait(executor, predicate, timeout_s: float) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while not predicate() and time.monotonic() < deadline:
-        executor.spin_once(timeout_sec=0.05)
-    return predicate()
-
-
 def call(node, executor, command: str, timeout_s: float) -> tuple[bool, str]:
     from std_srvs.srv import SetBool, Trigger
 
     name, value = COMMANDS[command]
     srv_type = SetBool if value is not None else Trigger
     client = node.create_client(srv_type, name)
-    if not _wait(executor, client.service_is_ready, timeout_s):
+    if not spin_until(executor, client.service_is_ready, timeout_s):
         return False, f"service {name} not available (is the cell running on this ROS_DOMAIN_ID?)"
     request = SetBool.Request(data=value) if value is not None else Trigger.Request()
     future = client.call_async(request)
-    if not _wait(executor, future.done, timeout_s):
+    if not spin_until(executor, future.done, timeout_s):
         return False, f"no response from {name}"
     result = future.result()
     return bool(result.success), result.message
@@ -64,8 +57,8 @@ def status(node, executor, timeout_s: float) -> tuple[bool, str]:
     node.create_subscription(DiagnosticArray, Topics.DIAGNOSTICS,
                              lambda m: got.setdefault("diag", {}).update(
                                  {s.name: s for s in m.status}), DIAGNOSTICS_QOS)
-    _wait(executor, lambda: "status" in got, timeout_s)
-    _wait(executor, lambda: False, min(timeout_s, 1.5))  # a diagnostics period
+    spin_until(executor, lambda: "status" in got, timeout_s)
+    spin_until(executor, lambda: False, min(timeout_s, 1.5))  # a diagnostics period
     lines = []
     if "status" in got:
         try:
@@ -76,7 +69,7 @@ def status(node, executor, timeout_s: float) -> tuple[bool, str]:
         except ContractError as err:
             lines.append(f"controller status refused: {err}")
     for name, st in sorted(got.get("diag", {}).items()):
-        level = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}.get(st.level[0] if isinstance(st.level, bytes) else st.level, "?")
+        level = LEVEL_NAMES.get(level_of(st), "?")
         lines.append(f"{name}: {level} {st.message}")
     return bool(lines), "\n".join(lines) or "no status or diagnostics received"
 

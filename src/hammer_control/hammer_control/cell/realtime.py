@@ -4,10 +4,10 @@ from __future__ import annotations
 import rclpy
 from rclpy.executors import ExternalShutdownException
 
-from hammer_msgs_py.runtime import make_executor, spin_until_shutdown
+from hammer_msgs_py.runtime import close_nodes, make_executor, spin_until_shutdown
 
 from .experiments import ControllerSetup
-from .runner import build_graph, close_nodes
+from .runner import build_graph
 
 STRIKE_SERVO_LIMIT_M = 0.028
 

@@ -23,7 +23,7 @@ from trajectory_msgs.msg import JointTrajectory
 from hammer_msgs_py import ContractError, Services, Topics
 from hammer_msgs_py.adapters import ControllerStatus, HammerState, ReferenceTrajectory
 from hammer_msgs_py.qos import REFERENCE_QOS, SAMPLE_QOS
-from hammer_msgs_py.runtime import make_executor
+from hammer_msgs_py.runtime import close_nodes, make_executor, spin_until
 
 from .experiments import ControllerSetup, Experiment
 from .indices import TrackingIndices, tracking_indices
@@ -139,24 +139,6 @@ def build_graph(context, controller: ControllerSetup, *, initial_ram_height_m: f
     return nodes
 
 
-def close_nodes(executor, nodes) -> None:
-    for node in nodes:
-        executor.remove_node(node)
-        close = getattr(node, "close", None)
-        if close is not None:
-            close()
-        node.destroy_node()
-
-
-def _spin_until(executor, predicate, timeout_s: float) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while not predicate():
-        if time.monotonic() > deadline:
-            return False
-        executor.spin_once(timeout_sec=0.05)
-    return True
-
-
 def run_experiment(experiment: Experiment, controller: ControllerSetup, *,
                    sample_rate_hz: float = 250.0, bag_path: Path | None = None,
                    timeout_s: float = 600.0, executor_kind: str = "events") -> RunLog:
@@ -173,14 +155,14 @@ def run_experiment(experiment: Experiment, controller: ControllerSetup, *,
         nodes.append(operator)
         for node in nodes:
             executor.add_node(node)
-        if not _spin_until(executor, lambda: operator.arm_client.service_is_ready(), 30.0):
+        if not spin_until(executor, lambda: operator.arm_client.service_is_ready(), 30.0):
             raise RuntimeError("controller arm service did not appear")
         # The loop runs (disarmed, safe valve) as soon as the peers match; arm at the first
         # status sample so the experiment starts from the initial state.
-        if not _spin_until(executor, lambda: operator.last_sample_time_s >= 0.0, 30.0):
+        if not spin_until(executor, lambda: operator.last_sample_time_s >= 0.0, 30.0):
             raise RuntimeError("no controller status: is the loop closed?")
         future = operator.arm_client.call_async(SetBool.Request(data=True))
-        if not _spin_until(executor, future.done, 30.0) or not future.result().success:
+        if not spin_until(executor, future.done, 30.0) or not future.result().success:
             reason = future.result().message if future.done() else "no response"
             raise RuntimeError(f"controller refused to arm: {reason}")
         period = 1.0 / sample_rate_hz
@@ -190,7 +172,7 @@ def run_experiment(experiment: Experiment, controller: ControllerSetup, *,
         operator.reference_pub.publish(traj.to_msg())
         loop_start = time.perf_counter()
         end_s = start_s + experiment.duration_s
-        ok = _spin_until(executor, lambda: operator.last_sample_time_s >= end_s + period, timeout_s)
+        ok = spin_until(executor, lambda: operator.last_sample_time_s >= end_s + period, timeout_s)
         if not ok:
             raise RuntimeError(f"{experiment.name}/{controller.label}: sim time stuck at "
                                f"{operator.last_sample_time_s:.3f} s (end {end_s:.3f} s)")

@@ -35,3 +35,22 @@ def test_short_suite_writes_table_csv_figures_and_bag(tmp_path, monkeypatch):
     with AnyReader([out / "bags" / "constant_fuzzy_pid"]) as reader:
         counts = {c.topic: c.msgcount for c in reader.connections}
     assert counts["/hammer/servo_valve/command"] == counts["/hammer/adc"] > 300
+
+
+@pytest.mark.slow
+def test_coarse_clock_leaves_the_run_unchanged_sample_for_sample():
+    # The cell publishes /clock every 100 ms rather than every sample; the nodes take the
+    # sample time from the stamps, so the closed loop must not change by a single bit.
+    import numpy as np
+
+    from hammer_control.cell.experiments import ControllerSetup, experiment
+    from hammer_control.cell.runner import CELL_CLOCK_PERIOD_S, run_experiment
+
+    exp = replace(experiment("constant"), duration_s=1.0)
+    setup = ControllerSetup("fuzzy_pid", "fuzzy_pid")
+    every_sample = run_experiment(exp, setup, clock_period_s=0.004)
+    coarse = run_experiment(exp, setup, clock_period_s=CELL_CLOCK_PERIOD_S)
+    assert CELL_CLOCK_PERIOD_S >= 0.1 - 1e-12
+    assert len(every_sample.time_s) == len(coarse.time_s) >= 250
+    for field in ("time_s", "reference_m", "truth_m", "measured_m", "output_ma"):
+        assert np.array_equal(getattr(every_sample, field), getattr(coarse, field)), field

@@ -200,6 +200,27 @@ def test_watchdog_trips_within_one_sample_and_recovers_after_rearm(h):
     assert h.send_state() == pytest.approx(0.0, abs=1e-9)
 
 
+def test_coarse_clock_stamps_keep_the_watchdog_quiet_and_it_still_trips(h):
+    # The cell publishes /clock only every 25th sample: between clock messages the state's
+    # stamp is the time, so a flowing loop never trips, and a stopped one still does.
+    h.send_state()
+    assert h.arm().success
+    clock_s = h.t
+    for k in range(60):
+        h.t += DT
+        if k % 25 == 0:
+            clock_s = h.t
+            h.set_clock(clock_s)
+        h.send_state(advance=False, msg=HammerState(h.t, 0.6, 0.0, 0.0, 0.0).to_msg())
+        assert h.ctrl.safety.mode == "armed", (k, h.ctrl.safety.reason)
+    assert h.ctrl.safety.last_state_time_s == pytest.approx(h.t)  # from the stamp, not the clock
+    assert h.ctrl._now_s() < h.t                                  # the clock itself lags
+    # States stop; the next clock message 0.1 s later trips the watchdog.
+    h.set_clock(h.t + 25 * DT)
+    assert spin_until(h.ex, lambda: h.ctrl.safety.mode == "stale", 5.0)
+    assert h.ctrl.report.counters["watchdog_trips"] == 1
+
+
 def test_live_parameters_validated_and_refused_with_reason(h):
     h.send_state()
     assert h.set_param("mode", "pid").successful

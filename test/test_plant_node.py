@@ -81,6 +81,26 @@ def test_constant_return_command_shows_the_ram_rising(ros_context, executor):
     assert responder.pressures and responder.pressures[-1].accumulator_pa > 10e6
 
 
+def test_clock_published_every_nth_sample_at_that_sample_time(ros_context, executor):
+    from rosgraph_msgs.msg import Clock
+
+    from hammer_msgs_py.qos import CLOCK_QOS
+    from hammer_msgs_py.timeconv import stamp_to_s
+
+    plant = make_plant(ros_context, initial_ram_height_m=0.3, clock_every_n_samples=5)
+    responder = Responder(ros_context, lambda frame: 0.0)
+    clocks = []
+    responder.create_subscription(Clock, Topics.CLOCK, lambda m: clocks.append(stamp_to_s(m.clock)), CLOCK_QOS)
+    executor.add_node(plant)
+    executor.add_node(responder)
+    assert spin_until(executor, lambda: len(responder.frames) >= 101, 20.0)
+    times = {round(f.sample_time_s, 6): f.sequence for f in responder.frames}
+    # Best-effort /clock may lose the very first message before matching; the rest are exact.
+    assert len(clocks) >= 19
+    for t in clocks:
+        assert times[round(t, 6)] % 5 == 0
+
+
 def _run_lockstep(ros_context, samples: int, name: str, executor_kind: str) -> list[tuple]:
     executor = make_executor(ros_context, executor_kind)
     plant = make_plant(ros_context, initial_ram_height_m=0.5, initial_servo_position_m=0.0, seed=5)

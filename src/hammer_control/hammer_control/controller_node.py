@@ -18,8 +18,7 @@ from std_msgs.msg import Float64, Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory
 
-from hammer_msgs_py import labelled
-from hammer_msgs_py.adapters import (ControllerStatus, HammerState, ReferenceTrajectory,
+from hammer_msgs_py.adapters import (ControllerStatus, HammerState, ReferenceTrajectory, ValveCommand,
                                      SERVO_POSITION_RANGE_M, RAM_POSITION_RANGE_M)
 from hammer_msgs_py.diagnostics import ERROR, OK, WARN, DiagnosticReport
 from hammer_msgs_py.errors import ContractError
@@ -28,7 +27,7 @@ from hammer_msgs_py.names import (CONTROLLER_MODES, SAFE_VALVE_CURRENT_MA, Nodes
 from hammer_msgs_py.parameters import declare
 from hammer_msgs_py.params_controller import CONTROLLER_PARAMS
 from hammer_msgs_py.qos import REFERENCE_QOS, SAMPLE_QOS
-from hammer_msgs_py.runtime import attach_diagnostics, run_node
+from hammer_msgs_py.runtime import attach_diagnostics, run_node, sample_now_s
 
 from .controllers import CascadeController, ControllerConfig
 from .reference import ReferenceGenerator, TrajectoryError, TrajectoryPoint
@@ -63,14 +62,12 @@ class ControllerNode(Node):
         self.last_state = None
         self.last_command_ma = SAFE_VALVE_CURRENT_MA
         self._mode_index = {m: i for i, m in enumerate(CONTROLLER_MODES)}
-        self._status_labels = ControllerStatus.labels()
-        self._status_msg = labelled.encode(self._status_labels, [0.0] * len(self._status_labels))
-        self._command_msg = Float64()
 
         self._command_pub = self.create_publisher(Float64, Topics.VALVE_COMMAND, SAMPLE_QOS)
         self._status_pub = self.create_publisher(Float64MultiArray, Topics.CONTROLLER_STATUS,
                                                  SAMPLE_QOS)
-        self.create_subscription(JointState, Topics.STATE, self._on_state, SAMPLE_QOS)
+        # Serialized in and out on the per-sample topics (hammer_msgs_py.wire).
+        self.create_subscription(JointState, Topics.STATE, self._on_state, SAMPLE_QOS, raw=True)
         self.create_subscription(JointTrajectory, Topics.REFERENCE, self._on_reference,
                                  REFERENCE_QOS)
         self.create_service(SetBool, Services.ARM, self._on_arm)
@@ -81,8 +78,8 @@ class ControllerNode(Node):
                                                       values["diagnostics_period_s"])
 
     # ------------------------------------------------------------------ helpers
-    def _now_s(self):
-        return self.get_clock().now().nanoseconds * 1e-9
+    def _now_s(self, stamp_s=None):
+        return sample_now_s(self.get_clock(), stamp_s)
 
     def _refuse(self, counter, reason):
         self.report.count(counter)
@@ -118,16 +115,16 @@ class ControllerNode(Node):
         return None
 
     # ------------------------------------------------------------------ the sample
-    def _on_state(self, msg):
+    def _on_state(self, raw):
         try:
-            state = HammerState.from_msg(msg)
+            state = HammerState.from_bytes(raw)
         except ContractError as err:
             # Answer anyway (lockstep waits for one command per state), with the safe
             # current: a sample we cannot trust must not drive the valve.
             self._refuse("states_refused", f"state refused: {err}")
             self._publish(SAFE_VALVE_CURRENT_MA, None)
             return
-        now = self._now_s()
+        now = self._now_s(state.sample_time_s)
         self.report.count("states")
         self.safety.on_state(now)
         self.last_state = state
@@ -147,8 +144,7 @@ class ControllerNode(Node):
 
     def _publish(self, current_ma, state):
         self.last_command_ma = current_ma
-        self._command_msg.data = float(current_ma)
-        self._command_pub.publish(self._command_msg)
+        self._command_pub.publish(ValveCommand(current_ma).to_bytes())
         self.report.count("commands")
         out = self.core.out
         armed = self.safety.armed
@@ -166,7 +162,7 @@ class ControllerNode(Node):
                   _clamp(out.servo_setpoint_m, SERVO_POSITION_RANGE_M), servo, current_ma,
                   self._mode_index[self.core.mode], 1.0 if armed else 0.0,
                   1.0 if self.safety.mode == ESTOP else 0.0)
-        self._status_pub.publish(labelled.encode(self._status_labels, values, self._status_msg))
+        self._status_pub.publish(ControllerStatus.pack_unchecked(values))
 
     def _on_watchdog_timer(self):
         if self.safety.check(self._now_s()):

@@ -1,11 +1,14 @@
 """Typed adapters: dataclass <-> ROS message for every message kind of the cell.
 
 ``from_msg`` validates every field and raises :class:`ContractError` naming the field and
-the value; ``to_msg`` validates too, so a node cannot publish what it would refuse.
+the value; ``to_msg`` validates too, so a node cannot publish what it would refuse.  The
+per-sample kinds also have ``to_bytes`` / ``from_bytes``: the same checks on the serialized
+form (see :mod:`.wire`), for the nodes of the control loop.
 """
 from __future__ import annotations
 
 import math
+import sys
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -13,14 +16,15 @@ from sensor_msgs.msg import JointState, Joy
 from std_msgs.msg import Float64, Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from . import labelled
+from . import labelled, wire
 from .errors import ContractError
 from .names import (CONTROLLER_MODES, JOINT_RAM, JOINT_SERVO, RAM_HEIGHT_MAX_M,
                     RAM_HEIGHT_MIN_M, REFERENCE_JOINTS, SERVO_STROKE_M,
                     VALVE_CURRENT_MAX_MA, VALVE_CURRENT_MIN_MA)
-from .timeconv import s_to_duration, s_to_stamp, stamp_to_s
+from .timeconv import s_to_duration, s_to_sec_nanosec, s_to_stamp, stamp_to_s
 
 INF = math.inf
+_FLOAT_MAX = sys.float_info.max
 
 # Plausibility bounds (beyond them a value is a fault, not a measurement).
 ADC_VOLTAGE_RANGE_V = (-10.0, 10.0)  # bipolar A/D card input range
@@ -73,6 +77,27 @@ class _Labelled:
         values = cls._decoder.decode(msg)
         return cls._from_values(values)
 
+    def to_bytes(self) -> bytes:
+        return self.pack_values(self.values())
+
+    @classmethod
+    def pack_values(cls, values) -> bytes:
+        """Serialized message of ``values`` (in label order), range-checked like ``to_msg``."""
+        return cls._wire.pack(cls._decoder.check(values))
+
+    @classmethod
+    def pack_unchecked(cls, values) -> bytes:
+        """Serialized message of ``values`` without range checks: for a simulator that must
+        be able to send a faulty A/D frame, and for status that is clamped at its source."""
+        return cls._wire.pack(values)
+
+    @classmethod
+    def from_bytes(cls, raw: bytes):
+        values = cls._wire.unpack(raw)
+        if values is None:  # another layout: rclpy's deserializer and the full checks
+            return cls.from_msg(wire.deserialize(raw, Float64MultiArray, cls.__name__))
+        return cls._from_values(cls._decoder.check(values))
+
     @classmethod
     def _from_values(cls, values: list[float]):
         return cls(*values)
@@ -80,6 +105,10 @@ class _Labelled:
 
 def _labelled(cls):
     cls._decoder = labelled.LabelledDecoder(cls.__name__, cls.LIMITS)
+    labels, n = tuple(cls.LIMITS), len(cls.LIMITS)
+    layout = wire.FixedLayout().u32(1).string(labelled.LABEL_SEPARATOR.join(labels)).u32(n).u32(n)
+    layout.u32(0).u32(n).field(f"{n}d", 8)  # data_offset, then the data sequence
+    cls._wire = layout.check(wire.serialize(labelled.encode(labels, wire.sentinels(n))), wire.sentinels(n))
     return cls
 
 
@@ -237,6 +266,14 @@ class HammerState:
     servo_velocity_mps: float
 
     def validate(self) -> None:
+        # One chained comparison per field for the usual case (it is false for NaN and inf
+        # too); only a failure goes through the checks that name the field.
+        if (0.0 <= self.sample_time_s <= _FLOAT_MAX
+                and RAM_POSITION_RANGE_M[0] <= self.ram_position_m <= RAM_POSITION_RANGE_M[1]
+                and -RAM_VELOCITY_LIMIT_MPS <= self.ram_velocity_mps <= RAM_VELOCITY_LIMIT_MPS
+                and SERVO_POSITION_RANGE_M[0] <= self.servo_position_m <= SERVO_POSITION_RANGE_M[1]
+                and -SERVO_VELOCITY_LIMIT_MPS <= self.servo_velocity_mps <= SERVO_VELOCITY_LIMIT_MPS):
+            return
         _in_range("HammerState.sample_time_s", self.sample_time_s, 0.0, INF)
         _in_range("HammerState.ram.position", self.ram_position_m, *RAM_POSITION_RANGE_M)
         _in_range("HammerState.ram.velocity", self.ram_velocity_mps,
@@ -254,6 +291,22 @@ class HammerState:
         msg.position = [self.ram_position_m, self.servo_position_m]
         msg.velocity = [self.ram_velocity_mps, self.servo_velocity_mps]
         return msg
+
+    def to_bytes(self) -> bytes:
+        self.validate()
+        sec, nanosec = s_to_sec_nanosec(self.sample_time_s)
+        return _JOINT_STATE_WIRE.pack((sec, nanosec, self.ram_position_m, self.servo_position_m,
+                                       self.ram_velocity_mps, self.servo_velocity_mps))
+
+    @classmethod
+    def from_bytes(cls, raw: bytes) -> "HammerState":
+        values = _JOINT_STATE_WIRE.unpack(raw)
+        if values is None:  # joints in another order, efforts, a frame id: the full path
+            return cls.from_msg(wire.deserialize(raw, JointState, "HammerState"))
+        sec, nanosec, ram, servo, ram_v, servo_v = values
+        state = cls(sec + nanosec * 1e-9, ram, ram_v, servo, servo_v)
+        state.validate()
+        return state
 
     @classmethod
     def from_msg(cls, msg: JointState) -> "HammerState":
@@ -275,6 +328,20 @@ class HammerState:
         return state
 
 
+def _joint_state_wire() -> wire.FixedLayout:
+    """HammerState as this contract sends it: no frame id, joints (ram, servo), no efforts."""
+    stamp = (12, 345)
+    position, velocity = wire.sentinels(2), wire.sentinels(2, start=2)
+    msg = JointState(name=[JOINT_RAM, JOINT_SERVO], position=list(position), velocity=list(velocity))
+    msg.header.stamp.sec, msg.header.stamp.nanosec = stamp
+    layout = wire.FixedLayout().field("iI", 4).string("").u32(2).string(JOINT_RAM).string(JOINT_SERVO)
+    layout.u32(2).field("2d", 8).u32(2).field("2d", 8).u32(0)
+    return layout.check(wire.serialize(msg), stamp + position + velocity)
+
+
+_JOINT_STATE_WIRE = _joint_state_wire()
+
+
 @dataclass(frozen=True)
 class ValveCommand:
     """Servo-valve current on ``/hammer/servo_valve/command``, signed mA around null."""
@@ -289,6 +356,22 @@ class ValveCommand:
     def from_msg(cls, msg: Float64) -> "ValveCommand":
         return cls(_in_range("ValveCommand.current_ma", msg.data,
                              VALVE_CURRENT_MIN_MA, VALVE_CURRENT_MAX_MA))
+
+    def to_bytes(self) -> bytes:
+        return _FLOAT64_WIRE.pack((_in_range("ValveCommand.current_ma", self.current_ma,
+                                             VALVE_CURRENT_MIN_MA, VALVE_CURRENT_MAX_MA),))
+
+    @classmethod
+    def from_bytes(cls, raw: bytes) -> "ValveCommand":
+        values = _FLOAT64_WIRE.unpack(raw)
+        if values is None:
+            return cls.from_msg(wire.deserialize(raw, Float64, "ValveCommand"))
+        return cls(_in_range("ValveCommand.current_ma", values[0],
+                             VALVE_CURRENT_MIN_MA, VALVE_CURRENT_MAX_MA))
+
+
+_FLOAT64_WIRE = wire.FixedLayout().field("d", 8).check(
+    wire.serialize(Float64(data=wire.sentinels(1)[0])), wire.sentinels(1))
 
 
 @dataclass(frozen=True)

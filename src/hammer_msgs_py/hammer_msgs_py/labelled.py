@@ -7,6 +7,7 @@ generic tools while a reader can decode by name rather than by position.
 from __future__ import annotations
 
 import math
+import sys
 from typing import Iterable, Sequence
 
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
@@ -54,6 +55,9 @@ class LabelledDecoder:
         self.kind = kind
         self.labels = tuple(limits)
         self._limits = [limits[name] for name in self.labels]
+        # The same bounds as finite numbers, so one chained comparison also refuses inf and NaN.
+        self._finite_limits = [(max(low, -sys.float_info.max), min(high, sys.float_info.max))
+                               for low, high in self._limits]
         self._expected = frozenset(self.labels)
         self._cache_key: str | None = None
         self._cache_order: list[int] = []
@@ -85,9 +89,19 @@ class LabelledDecoder:
         if len(data) != len(order):
             raise ContractError(f"{self.kind}.data", len(data),
                                 f"expected {len(order)} values for labels {list(self.labels)}")
-        out = []
-        for name, pos, (low, high) in zip(self.labels, order, self._limits):
-            value = float(data[pos])
+        return self.check([data[pos] for pos in order])
+
+    def check(self, values) -> list[float]:
+        """``values`` (in the order of ``self.labels``) as floats, each finite and in range."""
+        out = [float(v) for v in values]
+        for value, (low, high) in zip(out, self._finite_limits):
+            if not low <= value <= high:
+                break
+        else:
+            return out
+        out = []  # something is out of range: find it and say which
+        for name, value, (low, high) in zip(self.labels, values, self._limits):
+            value = float(value)
             if not math.isfinite(value):
                 raise ContractError(f"{self.kind}.{name}", value, "must be finite")
             if value < low or value > high:

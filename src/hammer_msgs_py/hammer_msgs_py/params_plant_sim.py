@@ -28,6 +28,10 @@ PLANT_SIM_PARAMS = register(Nodes.PLANT_SIM, (
               "m", min=0.0, max=1.0, read_only=True),
     ParamSpec("seed", 0, "random seed of sensor noise and faults", "", min=0, max=2 ** 31 - 1,
               read_only=True),
+    ParamSpec("clock_every_n_samples", 1,
+              "lockstep: publish /clock every n-th sample; nodes on simulated time read the "
+              "finer sample time from the stamps in between (a coarser clock costs less per sample)",
+              "", min=1, max=1000),
     ParamSpec("truth_every_n_samples", 1, "publish truth and pressures every n-th sample", "",
               min=1, max=10000),
     ParamSpec("latency_report_file", "",

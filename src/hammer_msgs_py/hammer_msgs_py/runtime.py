@@ -5,6 +5,7 @@ import argparse
 import os
 import sys
 import time
+from contextlib import contextmanager
 from typing import Callable, Sequence
 
 ROS_ARGS_EPILOG = (
@@ -66,6 +67,35 @@ def quiet_garbage_collector() -> None:
     gc.collect()
     gc.freeze()
     gc.disable()
+
+
+@contextmanager
+def paused_garbage_collector():
+    """No automatic cyclic collection inside the block (a lockstep run), restored after."""
+    import gc
+
+    was_enabled = gc.isenabled()
+    gc.collect()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was_enabled:
+            gc.enable()
+
+
+def sample_now_s(clock, stamp_s: float | None = None) -> float:
+    """A node's time, in seconds, on receiving a sample stamped ``stamp_s``.
+
+    On simulated time the plant may publish /clock only every n-th sample
+    (``clock_every_n_samples``); the sample's stamp is a reading of the same clock, finer, so
+    the later of the two is the time.  On wall time the clock alone is the time: a stamp from
+    another machine's clock must not move it.
+    """
+    now_s = clock.now().nanoseconds * 1e-9
+    if stamp_s is not None and stamp_s > now_s and clock.ros_time_is_active:
+        return stamp_s
+    return now_s
 
 
 def spin_until_shutdown(executor, context=None, step_s: float = 0.1) -> None:

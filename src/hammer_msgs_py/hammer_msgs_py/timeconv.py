@@ -12,15 +12,20 @@ def stamp_to_s(stamp: Time | Duration) -> float:
     return stamp.sec + stamp.nanosec * 1e-9
 
 
-def s_to_stamp(seconds: float, msg: Time | None = None) -> Time:
+def s_to_sec_nanosec(seconds: float) -> tuple[int, int]:
+    """A stamp's (sec, nanosec) for a time in seconds (finite, >= 0)."""
     if not math.isfinite(seconds) or seconds < 0.0:
         raise ContractError("stamp", seconds, "must be finite and >= 0 s")
-    msg = Time() if msg is None else msg
     sec = int(seconds)
     nanosec = int(round((seconds - sec) * 1e9))
     if nanosec >= 1_000_000_000:
         sec, nanosec = sec + 1, nanosec - 1_000_000_000
-    msg.sec, msg.nanosec = sec, nanosec
+    return sec, nanosec
+
+
+def s_to_stamp(seconds: float, msg: Time | None = None) -> Time:
+    msg = Time() if msg is None else msg
+    msg.sec, msg.nanosec = s_to_sec_nanosec(seconds)
     return msg
 
 

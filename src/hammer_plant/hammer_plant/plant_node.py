@@ -6,7 +6,8 @@ the labelled pressures array), /diagnostics and /clock (simulation time = plant 
 lockstep: sample k is published; the first command received after it is the command for
 sample k: the plant steps one period and publishes sample k+1. If no command arrives
 within ``lockstep_timeout_s`` (wall), a timer steps with the held command and counts a
-late command. Nothing blocks inside a callback, so this runs on EventsExecutor and
+late command (the timer polls at a quarter of the timeout rather than being reset every
+sample, which would cost the executor more than the sample). Nothing blocks inside a callback, so this runs on EventsExecutor and
 SingleThreadedExecutor alike.
 realtime: a wall-clock timer steps the plant each period with the latest command.
 """
@@ -82,11 +83,8 @@ class PlantSimNode(Node):
         self._truth_pub = self.create_publisher(JointState, Topics.PLANT_TRUTH, SAMPLE_QOS)
         self._pressures_pub = self.create_publisher(Float64MultiArray, Topics.PLANT_PRESSURES, SAMPLE_QOS)
         self._clock_pub = self.create_publisher(ClockMsg, Topics.CLOCK, CLOCK_QOS)
-        self._adc_labels = AdcFrame.labels()
-        self._adc_msg = labelled.encode(self._adc_labels, [0.0] * len(self._adc_labels))
         self._pressure_labels = PlantPressures.labels()
         self._pressures_msg = labelled.encode(self._pressure_labels, [0.0] * len(self._pressure_labels))
-        self._truth_msg = None
         self._clock_msg = ClockMsg()
         # Realtime: stamps are wall (ROS) time and /clock is not published; the latency of
         # each sample's answer is measured when a report file is asked for.
@@ -94,12 +92,13 @@ class PlantSimNode(Node):
                                 if self.mode == MODE_REALTIME else 0.0)
         self._latency = LatencyMonitor(self.period_s) if v["latency_report_file"] else None
         self._latency_from = time.perf_counter() + v["latency_warmup_s"]
+        # Serialized in and out on the per-sample topics (hammer_msgs_py.wire).
         self._command_sub = self.create_subscription(Float64, Topics.VALVE_COMMAND, self._on_command,
-                                                     SAMPLE_QOS)
+                                                     SAMPLE_QOS, raw=True)
 
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         if self.mode == MODE_LOCKSTEP:
-            self._timeout_timer = self.create_timer(v["lockstep_timeout_s"], self._on_timeout, clock=wall)
+            self._timeout_timer = self.create_timer(self._timeout_poll_s(v), self._on_timeout, clock=wall)
             self._start_timer = self.create_timer(0.01, self._try_start, clock=wall)
             self._start_waited_s = 0.0
         else:
@@ -137,12 +136,12 @@ class PlantSimNode(Node):
         if "lockstep_timeout_s" in accepted and self._timeout_timer is not None:
             # Recreate the timeout with its new period (a timer's period is fixed).
             self.destroy_timer(self._timeout_timer)
-            self._timeout_timer = self.create_timer(merged["lockstep_timeout_s"], self._on_timeout,
+            self._timeout_timer = self.create_timer(self._timeout_poll_s(merged), self._on_timeout,
                                                     clock=Clock(clock_type=ClockType.STEADY_TIME))
         return None
 
     # ------------------------------------------------------------ callbacks
-    def _on_command(self, msg: Float64) -> None:
+    def _on_command(self, raw: bytes) -> None:
         if self._closed:
             return
         if self._latency is not None:
@@ -150,19 +149,23 @@ class PlantSimNode(Node):
         counters = self.report.counters
         counters["commands_received"] += 1
         try:
-            self._held_ma = ValveCommand.from_msg(msg).current_ma
+            self._held_ma = ValveCommand.from_bytes(raw).current_ma
         except ContractError as err:
             counters["commands_refused"] += 1
             self.last_refusal = str(err)  # the valve keeps its last good value
         if self.mode == MODE_LOCKSTEP and self._awaiting:
             self._advance()
 
+    @staticmethod
+    def _timeout_poll_s(values: dict) -> float:
+        return values["lockstep_timeout_s"] / 4.0
+
     def _on_timeout(self) -> None:
         if not self._started or self._closed:
             return
-        # A timer event queued before the last reset may still arrive: check the real wait.
+        # The timer polls; the wall time since the sample went out decides.
         waited = time.monotonic() - self._published_at
-        if self._awaiting and waited >= 0.9 * self._values["lockstep_timeout_s"]:
+        if self._awaiting and waited >= self._values["lockstep_timeout_s"]:
             self.report.counters["late_commands"] += 1
             self._advance()
 
@@ -178,7 +181,6 @@ class PlantSimNode(Node):
             self._start_timer = None
             self._started = True
             self._publish_sample()
-            self._timeout_timer.reset()
 
     def _on_realtime_tick(self) -> None:
         if self._closed:
@@ -201,7 +203,6 @@ class PlantSimNode(Node):
         self.plant.step(self._held_ma, self.period_s)
         self._sequence += 1
         self._publish_sample()
-        self._timeout_timer.reset()
 
     # ------------------------------------------------------------ publishing
     def _publish_sample(self) -> None:
@@ -209,16 +210,15 @@ class PlantSimNode(Node):
         t = plant.time_s + self._stamp_offset_s
         counters = self.report.counters
         counters["samples"] += 1
-        if self.mode == MODE_LOCKSTEP:
+        if self.mode == MODE_LOCKSTEP and self._sequence % self._values["clock_every_n_samples"] == 0:
             s_to_stamp(t, self._clock_msg.clock)
             self._clock_pub.publish(self._clock_msg)
         frame = self._faults.apply(plant.sensor_volts(), self.period_s)
         counters["spiked_samples"] = self._faults.spiked_samples
         counters["frames_dropped"] = self._faults.dropped_frames
         if frame is not None:
-            # array('d') takes rclpy's fast path (a list is checked element by element)
-            self._adc_msg.data = array("d", (t, float(self._sequence), frame[0], frame[1]))
-            self._adc_pub.publish(self._adc_msg)
+            # Unchecked: an injected fault may put a frame outside the contract on purpose.
+            self._adc_pub.publish(AdcFrame.pack_unchecked((t, float(self._sequence), frame[0], frame[1])))
         if self._latency is not None and time.perf_counter() >= self._latency_from:
             self._latency.sample_published(time.perf_counter())
         if self._truth_due():
@@ -243,18 +243,12 @@ class PlantSimNode(Node):
                                            tr.main_spool_m, tr.workpiece_height_m, tr.blow_count,
                                            tr.last_impact_velocity_mps, tr.last_blow_energy_j)
                 pressures.validate()
-            if self._truth_msg is None:
-                self._truth_msg = state.to_msg()  # builds names and layout once
-            else:
-                state.validate()  # what to_msg checks; then refill the prebuilt message fast
-                s_to_stamp(t, self._truth_msg.header.stamp)
-                self._truth_msg.position = array("d", (state.ram_position_m, state.servo_position_m))
-                self._truth_msg.velocity = array("d", (state.ram_velocity_mps, state.servo_velocity_mps))
+            truth = state.to_bytes()
         except ContractError as err:
             self.report.counters["truth_refused"] += 1
             self.last_refusal = str(err)
             return
-        self._truth_pub.publish(self._truth_msg)
+        self._truth_pub.publish(truth)
         if with_pressures:
             self._pressures_msg.data = array("d", pressures.values())
             self._pressures_pub.publish(self._pressures_msg)

@@ -19,11 +19,11 @@ from std_msgs.msg import Float64MultiArray
 from hammer_msgs_py.adapters import AdcFrame, HammerState
 from hammer_msgs_py.diagnostics import DiagnosticReport
 from hammer_msgs_py.errors import ContractError
-from hammer_msgs_py.names import STATE_JOINTS, Nodes, Topics
+from hammer_msgs_py.names import Nodes, Topics
 from hammer_msgs_py.parameters import declare
 from hammer_msgs_py.params_sensor_driver import SENSOR_DRIVER_PARAMS, SOURCE_BAG
 from hammer_msgs_py.qos import SAMPLE_QOS
-from hammer_msgs_py.runtime import attach_diagnostics, run_node
+from hammer_msgs_py.runtime import attach_diagnostics, run_node, sample_now_s
 
 from .driver_core import CHANNELS, DriverCore, config_from_params
 
@@ -69,7 +69,6 @@ class SensorDriverNode(Node):
         self._withheld = False
         self._timed_out = False
         self._last_immediate_s = -math.inf
-        self._state_msg = JointState(name=list(STATE_JOINTS))
         self._state_pub = self.create_publisher(JointState, Topics.STATE, SAMPLE_QOS)
         self._bag = None
         self._bag_started_s = 0.0
@@ -86,7 +85,7 @@ class SensorDriverNode(Node):
             self._bag_started_s = None  # replay starts once /hammer/state has a subscriber
             self._bag_timer = self.create_timer(BAG_TICK_S, self._on_bag_tick, clock=wall)
         else:
-            self.create_subscription(Float64MultiArray, Topics.ADC, self._on_adc, SAMPLE_QOS)
+            self.create_subscription(Float64MultiArray, Topics.ADC, self._on_adc, SAMPLE_QOS, raw=True)
         self._publish_diagnostics = attach_diagnostics(self, self._reports,
                                                        self._values["diagnostics_period_s"])
         # The frame timeout is judged on the node clock (simulation time under
@@ -106,24 +105,25 @@ class SensorDriverNode(Node):
         return None
 
     # -- frames ----------------------------------------------------------------------------
-    def _now_s(self) -> float:
-        return self.get_clock().now().nanoseconds * 1e-9
+    def _now_s(self, stamp_s: float | None = None) -> float:
+        return sample_now_s(self.get_clock(), stamp_s)
 
-    def _on_adc(self, msg: Float64MultiArray) -> None:
-        now_s = self._now_s()
+    def _on_adc(self, msg: Float64MultiArray | bytes) -> None:
+        """One frame: serialized from the topic, or a message from a bag."""
         try:
-            frame = AdcFrame.from_msg(msg)
+            frame = AdcFrame.from_bytes(msg) if isinstance(msg, bytes) else AdcFrame.from_msg(msg)
         except ContractError as err:
             counter, channel, value = classify_refusal(err)
             self.last_refusal = str(err)
-            self.core.refuse(now_s, counter, str(err), channel, value)
+            self.core.refuse(self._now_s(), counter, str(err), channel, value)
             self._changed()
             return
+        now_s = self._now_s(frame.sample_time_s)
         state = self.core.process(now_s, frame.sample_time_s, frame.sequence,
                                   frame.ram_position_v, frame.servo_position_v)
         if state is not None:
             try:
-                self._state_pub.publish(HammerState(*state).to_msg(self._state_msg))
+                self._state_pub.publish(HammerState(*state).to_bytes())
             except ContractError as err:  # outside the contract's envelope: not published
                 self.core.health.count("states_refused_by_contract")
                 self.last_refusal = str(err)

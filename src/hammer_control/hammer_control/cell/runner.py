@@ -6,6 +6,7 @@ simulator's truth from their topics.  No core is called directly.
 """
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -15,6 +16,7 @@ import rclpy
 from rclpy.logging import LoggingSeverity
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.task import Future
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import SetBool
@@ -23,12 +25,16 @@ from trajectory_msgs.msg import JointTrajectory
 from hammer_msgs_py import ContractError, Services, Topics
 from hammer_msgs_py.adapters import ControllerStatus, HammerState, ReferenceTrajectory
 from hammer_msgs_py.qos import REFERENCE_QOS, SAMPLE_QOS
-from hammer_msgs_py.runtime import close_nodes, make_executor, spin_until
+from hammer_msgs_py.runtime import close_nodes, make_executor, paused_garbage_collector, spin_until
 
 from .experiments import ControllerSetup, Experiment
 from .indices import TrackingIndices, tracking_indices
 
 CELL_NODE_NAME = "cell"
+# Lockstep: /clock every 100 ms of simulated time rather than every sample.  Each /clock
+# message wakes every node on simulated time and its timers, which cost more than the
+# sample itself; the nodes read the exact sample time from the stamps (sample_now_s).
+CELL_CLOCK_PERIOD_S = 0.1
 
 
 @dataclass
@@ -64,8 +70,12 @@ class CellOperator(Node):
         self.truth: dict[int, float] = {}
         self.refused = 0
         self.last_sample_time_s = -1.0
-        self.create_subscription(Float64MultiArray, Topics.CONTROLLER_STATUS, self._on_status, SAMPLE_QOS)
-        self.create_subscription(JointState, Topics.PLANT_TRUTH, self._on_truth, SAMPLE_QOS)
+        self.end_time_s = math.inf
+        self.reached_end = Future()
+        # Serialized: two messages a sample, decoded without rclpy (hammer_msgs_py.wire).
+        self.create_subscription(Float64MultiArray, Topics.CONTROLLER_STATUS, self._on_status, SAMPLE_QOS,
+                                 raw=True)
+        self.create_subscription(JointState, Topics.PLANT_TRUTH, self._on_truth, SAMPLE_QOS, raw=True)
         self.reference_pub = self.create_publisher(JointTrajectory, Topics.REFERENCE, REFERENCE_QOS)
         self.arm_client = self.create_client(SetBool, Services.ARM)
 
@@ -75,16 +85,18 @@ class CellOperator(Node):
 
     def _on_status(self, msg) -> None:
         try:
-            s = ControllerStatus.from_msg(msg)
+            s = ControllerStatus.from_bytes(msg)
         except ContractError:
             self.refused += 1
             return
         self.status[self._key(s.sample_time_s)] = (s.reference_m, s.measured_m, s.output_ma)
         self.last_sample_time_s = max(self.last_sample_time_s, s.sample_time_s)
+        if self.last_sample_time_s >= self.end_time_s and not self.reached_end.done():
+            self.reached_end.set_result(self.last_sample_time_s)
 
     def _on_truth(self, msg) -> None:
         try:
-            s = HammerState.from_msg(msg)
+            s = HammerState.from_bytes(msg)
         except ContractError:
             self.refused += 1
             return
@@ -104,7 +116,7 @@ class CellOperator(Node):
 def build_graph(context, controller: ControllerSetup, *, initial_ram_height_m: float,
                 plant_mode: str = "lockstep", sample_rate_hz: float = 250.0,
                 bag_path: Path | None = None, plant_overrides: dict | None = None,
-                workpiece_height_m: float = 0.0) -> list:
+                workpiece_height_m: float = 0.0, clock_period_s: float = CELL_CLOCK_PERIOD_S) -> list:
     """Instantiate the cell's nodes on ``context``: plant_sim, sensor_driver, controller,
     planner, and the recorder when ``bag_path`` is given.  In lockstep every node but the
     plant runs on the plant's simulated clock."""
@@ -119,6 +131,7 @@ def build_graph(context, controller: ControllerSetup, *, initial_ram_height_m: f
 
     sim = {"use_sim_time": plant_mode == "lockstep"}
     plant_values = {"mode": plant_mode, "sample_rate_hz": float(sample_rate_hz),
+                    "clock_every_n_samples": max(1, round(clock_period_s * sample_rate_hz)),
                     "initial_ram_height_m": float(initial_ram_height_m),
                     "initial_servo_position_m": 0.0,
                     "initial_workpiece_height_m": float(workpiece_height_m)}
@@ -141,7 +154,8 @@ def build_graph(context, controller: ControllerSetup, *, initial_ram_height_m: f
 
 def run_experiment(experiment: Experiment, controller: ControllerSetup, *,
                    sample_rate_hz: float = 250.0, bag_path: Path | None = None,
-                   timeout_s: float = 600.0, executor_kind: str = "events") -> RunLog:
+                   timeout_s: float = 600.0, executor_kind: str = "events",
+                   clock_period_s: float = CELL_CLOCK_PERIOD_S) -> RunLog:
     """Run one experiment with one controller in lockstep; returns the aligned log."""
     context = rclpy.Context()
     rclpy.init(context=context)
@@ -150,7 +164,8 @@ def run_experiment(experiment: Experiment, controller: ControllerSetup, *,
     wall_start = time.perf_counter()
     try:
         nodes = build_graph(context, controller, initial_ram_height_m=experiment.initial_ram_height_m,
-                            sample_rate_hz=sample_rate_hz, bag_path=bag_path)
+                            sample_rate_hz=sample_rate_hz, bag_path=bag_path,
+                            clock_period_s=clock_period_s)
         operator = CellOperator(context=context)
         nodes.append(operator)
         for node in nodes:
@@ -172,7 +187,12 @@ def run_experiment(experiment: Experiment, controller: ControllerSetup, *,
         operator.reference_pub.publish(traj.to_msg())
         loop_start = time.perf_counter()
         end_s = start_s + experiment.duration_s
-        ok = spin_until(executor, lambda: operator.last_sample_time_s >= end_s + period, timeout_s)
+        operator.end_time_s = end_s + period
+        with paused_garbage_collector():  # the loop makes no reference cycles
+            # The executor's own loop (in C++) until the operator sees the last sample: a
+            # Python loop around spin_once() costs a few microseconds per callback.
+            executor.spin_until_future_complete(operator.reached_end, timeout_sec=timeout_s)
+        ok = operator.reached_end.done()
         if not ok:
             raise RuntimeError(f"{experiment.name}/{controller.label}: sim time stuck at "
                                f"{operator.last_sample_time_s:.3f} s (end {end_s:.3f} s)")

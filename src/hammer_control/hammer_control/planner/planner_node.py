@@ -65,7 +65,7 @@ class PlannerNode(Node):
 
         self._reference_pub = self.create_publisher(JointTrajectory, Topics.REFERENCE, REFERENCE_QOS)
         self._blow_pub = self.create_publisher(Float64MultiArray, Topics.BLOWS, EVENT_QOS)
-        self.create_subscription(JointState, Topics.STATE, self._on_state, SAMPLE_QOS)
+        self.create_subscription(JointState, Topics.STATE, self._on_state, SAMPLE_QOS, raw=True)
         self.create_subscription(Empty, Topics.BLOW_REQUEST, self._on_blow_request, EVENT_QOS)
         self.create_service(Trigger, Services.STRIKE, self._on_strike)
         self.create_service(Trigger, Services.STOP, self._on_stop)
@@ -117,9 +117,9 @@ class PlannerNode(Node):
         return None
 
     # ------------------------------------------------------------------ state
-    def _on_state(self, msg: JointState) -> None:
+    def _on_state(self, raw: bytes) -> None:
         try:
-            state = HammerState.from_msg(msg)
+            state = HammerState.from_bytes(raw)
         except ContractError as err:
             self._refuse("states_refused", f"state refused: {err}")
             return

@@ -72,7 +72,7 @@ def _node_sample_us(samples=3000, repeats=3):
     try:
         node = ControllerNode(context=context)
         try:
-            msgs = [HammerState(0.004 * k, 0.6 - 1e-5 * (k % 100), 0.0, 0.0, 0.0).to_msg()
+            msgs = [HammerState(0.004 * k, 0.6 - 1e-5 * (k % 100), 0.0, 0.0, 0.0).to_bytes()
                     for k in range(samples * repeats + 1)]
             node._on_state(msgs[0])
             node._on_arm(SetBool.Request(data=True), SetBool.Response())

@@ -5,7 +5,13 @@ plant_sim (realtime), sensor_driver and controller run as separate processes ove
 the wall time until the valve command that answers it, and counts a deadline miss when the
 next sample is due before the answer arrived (hammer_plant.latency).  Each process runs
 under SCHED_FIFO where the machine allows it (HAMMER_RT_PRIORITY), with the garbage
-collector's start-up objects frozen.
+collector's start-up objects frozen, all three on one CPU (HAMMER_CPU_AFFINITY, by default
+the last one).
+
+Before each, the same three-process ring with no work in it runs for as long on the same CPU
+(bench/realtime_floor.py), once over UNIX sockets ("floor_socket": what the machine itself
+allows) and once over rclpy and Fast DDS ("floor_ros": what the middleware adds); their
+figures stand beside ours.
 """
 from __future__ import annotations
 
@@ -21,6 +27,7 @@ ROOT = Path(__file__).resolve().parents[1]
 SRC = [ROOT / "src" / p for p in ("hammer_msgs_py", "hammer_plant", "hammer_sensors", "hammer_control")]
 DURATION_S = float(os.environ.get("HAMMER_BENCH_REALTIME_S", "60"))
 RT_PRIORITY = os.environ.get("HAMMER_RT_PRIORITY", "50")
+CPU_AFFINITY = os.environ.get("HAMMER_CPU_AFFINITY", str(max(os.sched_getaffinity(0))))
 
 
 def _is_fifo(pid: int) -> bool:
@@ -35,7 +42,8 @@ def _is_fifo(pid: int) -> bool:
 
 def _run(rate_hz: float, domain: int) -> dict:
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(map(str, SRC)), ROS_DOMAIN_ID=str(domain),
-               ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", HAMMER_RT_PRIORITY=RT_PRIORITY)
+               ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", HAMMER_RT_PRIORITY=RT_PRIORITY,
+               HAMMER_CPU_AFFINITY=CPU_AFFINITY)
     with tempfile.TemporaryDirectory() as tmp:
         report = Path(tmp) / "latency.json"
         period = 1.0 / rate_hz
@@ -69,12 +77,28 @@ def _run(rate_hz: float, domain: int) -> dict:
     data["processes_under_sched_fifo"] = fifo
     data["duration_s"] = DURATION_S
     data["rt_priority"] = int(RT_PRIORITY)
+    data["cpu_affinity"] = CPU_AFFINITY
+    return data
+
+
+def _with_floors(rate_hz: float, domain: int) -> dict:
+    from realtime_floor import measure
+
+    keys = ("samples", "latency_p50_ms", "latency_p99_ms", "latency_max_ms", "deadline_misses")
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    floors = {transport: measure(rate_hz, DURATION_S, priority=int(RT_PRIORITY), cpus=CPU_AFFINITY,
+                                 transport=transport, env=env)
+              for transport in ("socket", "ros")}
+    data = _run(rate_hz, domain)
+    data["floor_socket"] = {k: floors["socket"][k] for k in keys}
+    data["floor_ros"] = {k: floors["ros"][k] for k in keys}
     return data
 
 
 def bench_realtime() -> dict:
     base = 100 + os.getpid() % 100  # a domain of its own, away from the tests' 10-99
-    return {"realtime_250hz": _run(250.0, base % 230), "realtime_1khz": _run(1000.0, (base + 1) % 230)}
+    return {"realtime_250hz": _with_floors(250.0, base % 230),
+            "realtime_1khz": _with_floors(1000.0, (base + 1) % 230)}
 
 
 if __name__ == "__main__":

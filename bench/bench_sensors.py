@@ -264,7 +264,8 @@ def node_cost_us(frames: int = 5000, repeats: int = 3) -> float:
         results = []
         for _ in range(repeats):
             node = SensorDriverNode(context=context)
-            msgs = [AdcFrame(k * 0.004, k, 3.2 + 0.002 * (k % 7), 5.0 + 0.001 * (k % 5)).to_msg()
+            # Serialized, as the frames arrive from the topic.
+            msgs = [AdcFrame(k * 0.004, k, 3.2 + 0.002 * (k % 7), 5.0 + 0.001 * (k % 5)).to_bytes()
                     for k in range(frames)]
             start = time.perf_counter()
             for msg in msgs:

@@ -10,7 +10,10 @@ from typing import Callable, Sequence
 
 ROS_ARGS_EPILOG = (
     "ROS arguments follow --ros-args, e.g. --ros-args -p name:=value, "
-    "--params-file FILE, -r __node:=NAME, -p use_sim_time:=true.")
+    "--params-file FILE, -r __node:=NAME, -p use_sim_time:=true.  "
+    "Environment: HAMMER_RT_PRIORITY=N runs the node under SCHED_FIFO at priority N; "
+    "HAMMER_CPU_AFFINITY=1 keeps it on CPU 1 (put a loop's nodes on one core); "
+    "HAMMER_EXECUTOR=single selects SingleThreadedExecutor.")
 
 # Executor kinds: "events" (rclpy.experimental.EventsExecutor) or "single"
 # (SingleThreadedExecutor).  EventsExecutor is several times faster and has the shorter
@@ -20,6 +23,10 @@ EXECUTOR_ENV = "HAMMER_EXECUTOR"
 DEFAULT_EXECUTOR = "events"
 # HAMMER_RT_PRIORITY=N (1-99) runs a node under SCHED_FIFO at priority N, where permitted.
 RT_PRIORITY_ENV = "HAMMER_RT_PRIORITY"
+# HAMMER_CPU_AFFINITY=1 (or 2,3) keeps a node and all its threads on those CPUs.  The nodes
+# of one loop on one core answer faster than spread over two: a wake-up on the other core
+# costs an inter-processor interrupt, dear on a virtual machine (docs/ARCHITECTURE.md).
+CPU_AFFINITY_ENV = "HAMMER_CPU_AFFINITY"
 
 
 def make_executor(context=None, kind: str | None = None):
@@ -52,6 +59,31 @@ def apply_realtime_priority(priority: int | None = None) -> bool:
     except (AttributeError, PermissionError, OSError):
         return False
     return True
+
+
+def parse_cpu_list(text: str) -> set[int]:
+    """``"1"`` or ``"0,2"`` as a set of CPU numbers; ValueError with the reason otherwise."""
+    try:
+        cpus = {int(part) for part in text.split(",") if part.strip()}
+    except ValueError:
+        raise ValueError(f"{CPU_AFFINITY_ENV}={text!r}: expected CPU numbers such as 1 or 0,2") from None
+    available = os.sched_getaffinity(0)
+    if not cpus or not cpus <= available:
+        raise ValueError(f"{CPU_AFFINITY_ENV}={text!r}: CPUs must be among {sorted(available)}")
+    return cpus
+
+
+def apply_cpu_affinity(text: str | None = None) -> set[int] | None:
+    """Pin this process to the CPUs of ``text`` (or $HAMMER_CPU_AFFINITY); None if unset.
+
+    Call it before rclpy starts, so that the middleware's threads inherit it.
+    """
+    text = os.environ.get(CPU_AFFINITY_ENV, "") if text is None else text
+    if not text.strip():
+        return None
+    cpus = parse_cpu_list(text)
+    os.sched_setaffinity(0, cpus)
+    return cpus
 
 
 def quiet_garbage_collector() -> None:
@@ -161,6 +193,11 @@ def run_node(make_node: Callable[[argparse.Namespace], object], *, prog: str, de
     parameters (ContractError) end the process with exit code 2 and a one-line reason.
     """
     args, argv = parse_args(prog, description, argv, add_arguments)
+    try:
+        apply_cpu_affinity()
+    except ValueError as err:
+        print(f"{prog}: {err}", file=sys.stderr)
+        return 2
     import rclpy
     from rclpy.executors import ExternalShutdownException
 

@@ -1,0 +1,79 @@
+"""The node runtime's pieces that need no graph: sample time, CPU affinity, GC pause."""
+from __future__ import annotations
+
+import gc
+import os
+import subprocess
+import sys
+from dataclasses import dataclass
+
+import pytest
+
+from hammer_msgs_py import runtime
+
+
+@dataclass
+class _Now:
+    nanoseconds: int
+
+
+class FakeClock:
+    def __init__(self, now_s: float, simulated: bool) -> None:
+        self.now_s, self.ros_time_is_active = now_s, simulated
+
+    def now(self):
+        return _Now(int(round(self.now_s * 1e9)))
+
+
+def test_sample_time_on_simulated_time_is_the_later_of_clock_and_stamp():
+    clock = FakeClock(10.0, simulated=True)
+    assert runtime.sample_now_s(clock, 10.036) == pytest.approx(10.036)   # clock lags: stamp
+    assert runtime.sample_now_s(clock, 9.9) == pytest.approx(10.0)        # old sample: clock
+    assert runtime.sample_now_s(clock) == pytest.approx(10.0)
+
+
+def test_sample_time_on_wall_time_ignores_stamps():
+    # Another machine's clock ahead of ours must not move our watchdogs.
+    clock = FakeClock(10.0, simulated=False)
+    assert runtime.sample_now_s(clock, 11.0) == pytest.approx(10.0)
+
+
+def test_cpu_list_parsed_and_checked():
+    cpu = min(os.sched_getaffinity(0))
+    assert runtime.parse_cpu_list(f"{cpu}") == {cpu}
+    assert runtime.parse_cpu_list(f"{cpu},{cpu}") == {cpu}
+    with pytest.raises(ValueError, match="HAMMER_CPU_AFFINITY.*CPU numbers"):
+        runtime.parse_cpu_list("one")
+    with pytest.raises(ValueError, match="must be among"):
+        runtime.parse_cpu_list("4095")
+    with pytest.raises(ValueError, match="must be among"):
+        runtime.parse_cpu_list(",")
+
+
+def test_cpu_affinity_applies_to_the_process():
+    cpu = max(os.sched_getaffinity(0))
+    code = ("import os; from hammer_msgs_py.runtime import apply_cpu_affinity; "
+            f"print(sorted(apply_cpu_affinity('{cpu}')), sorted(os.sched_getaffinity(0)))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         env=dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path)))
+    assert out.stdout.split() == [f"[{cpu}]", f"[{cpu}]"]
+    assert runtime.apply_cpu_affinity("") is None
+
+
+def test_bad_affinity_refuses_to_start_a_node(monkeypatch, capsys):
+    from hammer_control.controller_node import main
+
+    monkeypatch.setenv(runtime.CPU_AFFINITY_ENV, "seven")
+    assert main(["--ros-args"]) == 2
+    assert "HAMMER_CPU_AFFINITY='seven'" in capsys.readouterr().err
+
+
+def test_garbage_collector_paused_inside_and_restored_after():
+    assert gc.isenabled()
+    with runtime.paused_garbage_collector():
+        assert not gc.isenabled()
+    assert gc.isenabled()
+    with pytest.raises(RuntimeError):
+        with runtime.paused_garbage_collector():
+            raise RuntimeError("the run failed")
+    assert gc.isenabled()

@@ -13,7 +13,7 @@ from dataclasses import replace
 from pathlib import Path
 
 SIM_S = 20.0
-REPEATS = 3
+REPEATS = 5
 
 
 def _factor(record: bool) -> float:

@@ -1,8 +1,8 @@
 """Where a lockstep sample's time goes: ``python bench/profile_graph.py``.
 
 Runs the constant-forging experiment through the whole graph (as bench_graph does) under
-cProfile and prints the cost per call of rclpy's publish and of the executor's take-and-
-dispatch, the calls per sample, and the top functions.  cProfile itself slows Python code
+cProfile and prints the cost per call of rclpy's publish, the executor's own time per sample
+(take, dispatch, its C++ loop), and the top functions.  cProfile itself slows Python code
 down, so the absolute times are upper bounds; the split is what it is for.
 """
 from __future__ import annotations
@@ -27,11 +27,12 @@ def main(sim_s: float = 20.0) -> None:
     stats = pstats.Stats(profile)
     print(f"{samples} samples, {log.loop_wall_s:.2f} s wall under the profiler "
           f"({log.loop_wall_s / samples * 1e6:.0f} us per sample)")
-    for (filename, _line, name), (cc, _nc, tottime, cumtime, _callers) in stats.stats.items():
-        if name in ("publish", "spin_once") and "rclpy" in filename or name in ("<built-in method rclpy._rclpy_pybind11.publish>",
-                                                                                 "<built-in method rclpy._rclpy_pybind11.spin_once>"):
+    for (filename, _line, name), (cc, _nc, tottime, _cumtime, _callers) in stats.stats.items():
+        if (name == "publish" and "rclpy" in filename) or "_rclpy_pybind11.publish" in name:
             print(f"{name:>10} ({filename.split('/')[-1]}): {cc / samples:.1f} calls per sample, "
                   f"{tottime / cc * 1e6:.1f} us own time per call")
+        if "_rclpy_pybind11" in name and "spin" in name:  # the executor's own loop, C++
+            print(f"executor ({name}): {tottime / samples * 1e6:.1f} us own time per sample")
     stats.sort_stats("tottime").print_stats(15)
 
 

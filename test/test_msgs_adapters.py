@@ -5,6 +5,7 @@ import dataclasses
 import math
 
 import pytest
+from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState, Joy
 from std_msgs.msg import Float64, Float64MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
@@ -39,8 +40,15 @@ def test_labelled_decoded_by_label_not_position(example):
     assert type(example).from_msg(msg) == example
 
 
+def decode_via(path, kind, msg):
+    """Decode ``msg`` as a subscriber would: the message itself, or its serialized bytes (the
+    per-sample topics' path, hammer_msgs_py.wire)."""
+    return kind.from_msg(msg) if path == "msg" else kind.from_bytes(serialize_message(msg))
+
+
+@pytest.mark.parametrize("path", ["msg", "bytes"])
 @pytest.mark.parametrize("example", LABELLED_EXAMPLES, ids=lambda e: type(e).__name__)
-def test_labelled_each_field_refused_when_bad(example):
+def test_labelled_each_field_refused_when_bad(example, path):
     kind = type(example)
     for i, label in enumerate(kind.labels()):
         low, high = kind.LIMITS[label]
@@ -54,9 +62,12 @@ def test_labelled_each_field_refused_when_bad(example):
             values[i] = bad
             msg = labelled.encode(kind.labels(), values)
             with pytest.raises(ContractError) as err:
-                kind.from_msg(msg)
+                decode_via(path, kind, msg)
             assert err.value.field == f"{kind.__name__}.{label}", err.value
             assert label in str(err.value)
+            if path == "bytes":  # and nothing publishes it either
+                with pytest.raises(ContractError):
+                    kind.pack_values(values)
 
 
 @pytest.mark.parametrize("example", LABELLED_EXAMPLES, ids=lambda e: type(e).__name__)
@@ -113,12 +124,16 @@ def test_hammer_state_round_trip_and_joint_order():
     ("servo_position_m", 0.2, "servo.position"),
     ("servo_velocity_mps", math.nan, "servo.velocity"),
 ])
-def test_hammer_state_field_refused(field_name, value, fragment):
+@pytest.mark.parametrize("path", ["msg", "bytes"])
+def test_hammer_state_field_refused(field_name, value, fragment, path):
     bad = dataclasses.replace(STATE, **{field_name: value})
     msg = JointState(name=["ram", "servo"], position=[bad.ram_position_m, bad.servo_position_m],
                      velocity=[bad.ram_velocity_mps, bad.servo_velocity_mps])
     with pytest.raises(ContractError) as err:
-        HammerState.from_msg(msg)
+        decode_via(path, HammerState, msg)
+    assert fragment in err.value.field
+    with pytest.raises(ContractError) as err:
+        bad.to_bytes()
     assert fragment in err.value.field
 
 
@@ -129,10 +144,11 @@ def test_hammer_state_field_refused(field_name, value, fragment):
     (["ram", "servo"], [0.1, 0.0], [0.0], [], "velocity"),
     (["ram", "servo"], [0.1, 0.0], [0.0, 0.0], [1.0], "effort"),
 ])
-def test_hammer_state_shape_refused(names, pos, vel, eff, fragment):
+@pytest.mark.parametrize("path", ["msg", "bytes"])
+def test_hammer_state_shape_refused(names, pos, vel, eff, fragment, path):
     msg = JointState(name=names, position=pos, velocity=vel, effort=eff)
     with pytest.raises(ContractError) as err:
-        HammerState.from_msg(msg)
+        decode_via(path, HammerState, msg)
     assert fragment in err.value.field
 
 

@@ -77,3 +77,53 @@ def test_garbage_collector_paused_inside_and_restored_after():
         with runtime.paused_garbage_collector():
             raise RuntimeError("the run failed")
     assert gc.isenabled()
+
+
+NODE_WITH_A_LONG_CALLBACK = r"""
+import sys, time
+from pathlib import Path
+from rclpy.node import Node
+from hammer_msgs_py.runtime import run_node
+
+marks = Path(sys.argv[1])
+
+class Busy(Node):
+    def __init__(self):
+        super().__init__("busy_callback")
+        self.create_timer(0.05, self.work)
+
+    def work(self):
+        marks.write_text("started")
+        end = time.monotonic() + 0.5
+        while time.monotonic() < end:   # Python code running when the signal lands
+            pass
+        marks.write_text("finished")
+
+    def close(self):
+        marks.write_text(marks.read_text() + " closed")
+
+sys.exit(run_node(lambda args: Busy(), prog="busy", description="test node", argv=["--ros-args"]))
+"""
+
+
+@pytest.mark.parametrize("signame", ["SIGINT", "SIGTERM"])
+def test_signal_ends_the_node_between_callbacks_never_inside_one(tmp_path, signame):
+    import signal
+    import time
+
+    marks = tmp_path / "marks"
+    marks.write_text("")
+    proc = subprocess.Popen([sys.executable, "-c", NODE_WITH_A_LONG_CALLBACK, str(marks)],
+                            env=dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path)))
+    try:
+        deadline = time.monotonic() + 30
+        while marks.read_text() != "started" and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert marks.read_text() == "started"
+        proc.send_signal(getattr(signal, signame))  # lands inside the callback
+        assert proc.wait(timeout=20) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    # The callback ran to its end, then the node was closed.
+    assert marks.read_text() == "finished closed"

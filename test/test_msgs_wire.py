@@ -2,7 +2,8 @@
 
 Every check of the message path must hold on the bytes path too: what rclpy serializes
 decodes to the same value, what we pack deserializes in rclpy (and rosbags) to the same
-message, and every refusal of the adapters is a refusal from bytes, with the same field.
+message, and every refusal of the adapters is a refusal from bytes, with the same field
+(the per-field refusals of the labelled kinds run on both paths in test_msgs_adapters.py).
 """
 from __future__ import annotations
 
@@ -58,24 +59,13 @@ def test_rosbags_reads_packed_bytes():
     assert list(adc.data) == LABELLED[0].values()
 
 
-@pytest.mark.parametrize("example", LABELLED, ids=lambda e: type(e).__name__)
-def test_each_labelled_field_refused_from_bytes(example):
-    kind = type(example)
-    for i, label in enumerate(kind.labels()):
-        low, high = kind.LIMITS[label]
-        bad_values = [math.nan, math.inf, -math.inf]
-        if math.isfinite(low):
-            bad_values.append(low - max(1.0, abs(low)))
-        if math.isfinite(high):
-            bad_values.append(high + max(1.0, abs(high)))
-        for bad in bad_values:
-            values = example.values()
-            values[i] = bad
-            with pytest.raises(ContractError) as err:
-                kind.from_bytes(kind.pack_unchecked(values))
-            assert err.value.field == f"{kind.__name__}.{label}", err.value
-            with pytest.raises(ContractError):
-                kind.pack_values(values)
+def test_unchecked_pack_sends_a_faulty_frame_that_the_reader_refuses():
+    # The simulator's fault injection may send what the contract refuses; readers still refuse.
+    values = LABELLED[0].values()
+    values[2] = math.nan
+    with pytest.raises(ContractError) as err:
+        AdcFrame.from_bytes(AdcFrame.pack_unchecked(values))
+    assert err.value.field == "AdcFrame.ram_position_v"
 
 
 @pytest.mark.parametrize("example", LABELLED, ids=lambda e: type(e).__name__)
@@ -96,39 +86,10 @@ def test_other_layouts_take_the_full_path(example):
         via_bytes(kind, Float64MultiArray(data=values))
 
 
-@pytest.mark.parametrize("field_name, value, fragment", [
-    ("sample_time_s", math.inf, "sample_time_s"),
-    ("ram_position_m", math.nan, "ram.position"),
-    ("ram_position_m", 2.0, "ram.position"),
-    ("ram_velocity_mps", math.inf, "ram.velocity"),
-    ("ram_velocity_mps", -50.0, "ram.velocity"),
-    ("servo_position_m", 0.2, "servo.position"),
-    ("servo_velocity_mps", math.nan, "servo.velocity"),
-])
-def test_state_field_refused_from_bytes(field_name, value, fragment):
-    bad = dataclasses.replace(STATE, **{field_name: value})
-    with pytest.raises(ContractError) as err:
-        bad.to_bytes()
-    assert fragment in err.value.field
-    msg = JointState(name=["ram", "servo"], position=[bad.ram_position_m, bad.servo_position_m],
-                     velocity=[bad.ram_velocity_mps, bad.servo_velocity_mps])
-    if field_name != "sample_time_s":  # a stamp cannot hold inf
-        with pytest.raises(ContractError) as err:
-            via_bytes(HammerState, msg)
-        assert fragment in err.value.field
-
-
-@pytest.mark.parametrize("names, pos, vel, eff, fragment", [
-    (["ram", "spindle"], [0.1, 0.0], [0.0, 0.0], [], "name"),
-    (["ram"], [0.1], [0.0], [], "name"),
-    (["ram", "servo"], [0.1], [0.0, 0.0], [], "position"),
-    (["ram", "servo"], [0.1, 0.0], [0.0], [], "velocity"),
-    (["ram", "servo"], [0.1, 0.0], [0.0, 0.0], [1.0], "effort"),
-])
-def test_state_shape_refused_from_bytes(names, pos, vel, eff, fragment):
-    with pytest.raises(ContractError) as err:
-        via_bytes(HammerState, JointState(name=names, position=pos, velocity=vel, effort=eff))
-    assert fragment in err.value.field
+def test_infinite_sample_time_refused_before_packing():
+    # A stamp cannot carry inf, so only the packing side can meet it.
+    with pytest.raises(ContractError, match="sample_time_s"):
+        dataclasses.replace(STATE, sample_time_s=math.inf).to_bytes()
 
 
 def test_state_in_another_valid_layout_is_accepted():

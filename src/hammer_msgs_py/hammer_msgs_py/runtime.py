@@ -130,11 +130,49 @@ def sample_now_s(clock, stamp_s: float | None = None) -> float:
     return now_s
 
 
-def spin_until_shutdown(executor, context=None, step_s: float = 0.1) -> None:
-    """Spin with spin_once() until the context shuts down (SIGINT/SIGTERM shut it down)."""
+class StopRequest:
+    """SIGINT and SIGTERM as a flag that the spin loop reads between callbacks.
+
+    rclpy's own handler ends in a KeyboardInterrupt raised wherever the main thread happens
+    to be; inside a callback that the executor's C++ code called, that aborted the process
+    ("terminate called after throwing pybind11::error_already_set"), losing whatever
+    ``close()`` would have written.  Start rclpy with :func:`init_ros` to use this instead.
+    """
+
+    def __init__(self) -> None:
+        self.signal: int | None = None
+
+    @property
+    def requested(self) -> bool:
+        return self.signal is not None
+
+    def install(self) -> "StopRequest":
+        import signal
+
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, self._on_signal)
+        return self
+
+    def _on_signal(self, signum, _frame) -> None:
+        self.signal = signum
+
+
+def init_ros(args=None, **kwargs) -> StopRequest:
+    """``rclpy.init`` without rclpy's signal handlers; SIGINT/SIGTERM set the returned flag."""
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO, **kwargs)
+    return StopRequest().install()
+
+
+def spin_until_shutdown(executor, context=None, step_s: float = 0.1,
+                        stop: StopRequest | None = None) -> None:
+    """Spin with spin_once() until the context shuts down or ``stop`` is requested (at most
+    ``step_s`` after the signal)."""
     import rclpy
 
-    while rclpy.ok(context=context):
+    while rclpy.ok(context=context) and not (stop is not None and stop.requested):
         executor.spin_once(timeout_sec=step_s)
 
 
@@ -203,7 +241,7 @@ def run_node(make_node: Callable[[argparse.Namespace], object], *, prog: str, de
 
     from .errors import ContractError
 
-    rclpy.init(args=argv)
+    stop = init_ros(argv)
     node = None
     code = 0
     try:
@@ -218,7 +256,7 @@ def run_node(make_node: Callable[[argparse.Namespace], object], *, prog: str, de
         # SCHED_FIFO too did not help in measurement, docs/ARCHITECTURE.md).
         if apply_realtime_priority():
             quiet_garbage_collector()
-        spin_until_shutdown(executor)
+        spin_until_shutdown(executor, stop=stop)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

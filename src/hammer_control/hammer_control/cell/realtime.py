@@ -4,7 +4,7 @@ from __future__ import annotations
 import rclpy
 from rclpy.executors import ExternalShutdownException
 
-from hammer_msgs_py.runtime import close_nodes, make_executor, spin_until_shutdown
+from hammer_msgs_py.runtime import close_nodes, init_ros, make_executor, spin_until_shutdown
 
 from .experiments import ControllerSetup
 from .runner import build_graph
@@ -25,7 +25,7 @@ Ctrl-C stops the cell."""
 
 def run_realtime(argv, *, sample_rate_hz: float = 250.0, mode: str = "fuzzy_pid",
                  bag_path=None) -> int:
-    rclpy.init(args=list(argv))
+    stop = init_ros(list(argv))
     executor = make_executor()
     nodes = []
     try:
@@ -38,7 +38,7 @@ def run_realtime(argv, *, sample_rate_hz: float = 250.0, mode: str = "fuzzy_pid"
         for node in nodes:
             executor.add_node(node)
         print(HOW_TO_DRIVE.format(mode=mode, bag=bag_path or "off"), flush=True)
-        spin_until_shutdown(executor)
+        spin_until_shutdown(executor, stop=stop)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

@@ -55,10 +55,10 @@ def run_until_done(prog: str, argv: list[str], build: Callable[[object], object]
     from rclpy.executors import ExternalShutdownException
 
     from hammer_msgs_py.errors import ContractError
-    from hammer_msgs_py.runtime import make_executor
+    from hammer_msgs_py.runtime import init_ros, make_executor
 
     try:
-        rclpy.init(args=argv)
+        stop = init_ros(argv)
     except Exception as exc:
         return fail(prog, f"cannot start ROS: {' '.join(str(exc).split())}")
     node = None
@@ -73,7 +73,7 @@ def run_until_done(prog: str, argv: list[str], build: Callable[[object], object]
         except Exception:  # EventsExecutor needs a real stderr (faulthandler)
             executor = make_executor(kind="single")
         executor.add_node(node)
-        while rclpy.ok() and not done(node):
+        while rclpy.ok() and not done(node) and not stop.requested:
             executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

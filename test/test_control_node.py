@@ -166,6 +166,16 @@ def test_bad_state_refused_counted_and_answered_safe(h):
     assert h.send_state() == pytest.approx(0.0, abs=1e-9)    # good state: control again
 
 
+def test_a_command_outside_the_contract_is_never_sent(h, monkeypatch):
+    # Should the law ever produce NaN, the valve gets the safe current and the loop disarms.
+    h.send_state()
+    assert h.arm().success
+    monkeypatch.setattr(h.ctrl.core, "step", lambda *args: math.nan)
+    assert h.send_state() == SAFE_VALVE_CURRENT_MA
+    assert h.ctrl.safety.mode == "disarmed"
+    assert h.ctrl.report.counters["control_errors"] == 1
+
+
 def test_estop_latched_until_reset_then_rearm(h):
     h.send_state()
     assert h.arm().success

@@ -143,8 +143,15 @@ class ControllerNode(Node):
         self._publish(current, state)
 
     def _publish(self, current_ma, state):
+        try:
+            command = ValveCommand(current_ma).to_bytes()
+        except ContractError as err:  # never expected (the law clamps its output): fail safe
+            self.safety.arm(False, self._now_s())
+            self._refuse("control_errors", f"command {current_ma!r} mA refused, disarmed: {err}")
+            current_ma = SAFE_VALVE_CURRENT_MA
+            command = ValveCommand(current_ma).to_bytes()
         self.last_command_ma = current_ma
-        self._command_pub.publish(ValveCommand(current_ma).to_bytes())
+        self._command_pub.publish(command)
         self.report.count("commands")
         out = self.core.out
         armed = self.safety.armed

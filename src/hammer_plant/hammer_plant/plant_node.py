@@ -7,8 +7,8 @@ lockstep: sample k is published; the first command received after it is the comm
 sample k: the plant steps one period and publishes sample k+1. If no command arrives
 within ``lockstep_timeout_s`` (wall), a timer steps with the held command and counts a
 late command (the timer polls at a quarter of the timeout rather than being reset every
-sample, which would cost the executor more than the sample). Nothing blocks inside a callback, so this runs on EventsExecutor and
-SingleThreadedExecutor alike.
+sample, which would cost the executor more than the sample). Nothing blocks inside a
+callback, so this runs on EventsExecutor and SingleThreadedExecutor alike.
 realtime: a wall-clock timer steps the plant each period with the latest command.
 """
 from __future__ import annotations

@@ -92,9 +92,12 @@ class FixedLayout:
                 args.extend([0] * count)
         self._struct = struct.Struct("".join(fmt))
         self.size = self._struct.size
-        self._args = args
         self._value_at = tuple(value_at)
         self._fixed_values = tuple(args[i] for i in fixed_at)
+        # pack() lays out (fixed segments + values) in wire order with one C-level getter.
+        source = {position: k for k, position in enumerate(fixed_at)}
+        source.update({position: len(fixed_at) + k for k, position in enumerate(value_at)})
+        self._arrange = itemgetter(*(source[position] for position in range(len(args))))
         self._get_fixed = itemgetter(*fixed_at) if len(fixed_at) > 1 else (lambda p: (p[fixed_at[0]],))
         self._get_values = itemgetter(*value_at) if len(value_at) > 1 else (lambda p: (p[value_at[0]],))
         if self.unpack(rclpy_bytes) != tuple(sentinels):
@@ -106,10 +109,7 @@ class FixedLayout:
         """Bytes of a message with these field values, flattened in wire order."""
         if len(values) != len(self._value_at):
             raise ValueError(f"expected {len(self._value_at)} values, got {len(values)}")
-        args = self._args.copy()
-        for position, value in zip(self._value_at, values):
-            args[position] = value
-        return self._struct.pack(*args)
+        return self._struct.pack(*self._arrange(self._fixed_values + tuple(values)))
 
     def unpack(self, raw: bytes) -> tuple | None:
         """The field values, flattened, or None if the bytes are not of this layout.

@@ -184,11 +184,11 @@ def run_experiment(experiment: Experiment, controller: ControllerSetup, *,
         start_s = operator.last_sample_time_s + period
         times, positions, velocities = experiment.reference(period)
         traj = ReferenceTrajectory(start_s, tuple(times), tuple(positions), tuple(velocities))
-        operator.reference_pub.publish(traj.to_msg())
-        loop_start = time.perf_counter()
         end_s = start_s + experiment.duration_s
         operator.end_time_s = end_s + period
         with paused_garbage_collector():  # the loop makes no reference cycles
+            operator.reference_pub.publish(traj.to_msg())
+            loop_start = time.perf_counter()
             # The executor's own loop (in C++) until the operator sees the last sample: a
             # Python loop around spin_once() costs a few microseconds per callback.
             executor.spin_until_future_complete(operator.reached_end, timeout_sec=timeout_s)

@@ -23,6 +23,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from procs import stop_all
+
 ROOT = Path(__file__).resolve().parents[1]
 SRC = [ROOT / "src" / p for p in ("hammer_msgs_py", "hammer_plant", "hammer_sensors", "hammer_control")]
 DURATION_S = float(os.environ.get("HAMMER_BENCH_REALTIME_S", "60"))
@@ -63,13 +65,7 @@ def _run(rate_hz: float, domain: int) -> dict:
             fifo = sum(1 for p in procs if _is_fifo(p.pid))
             time.sleep(DURATION_S - 1.0)
         finally:
-            for p in reversed(procs):
-                p.terminate()
-            for p in procs:
-                try:
-                    p.wait(timeout=15)
-                except subprocess.TimeoutExpired:
-                    p.kill()
+            stop_all(list(reversed(procs)))  # the plant first: it writes the report on the way out
         if not report.exists():
             raise RuntimeError(f"plant_sim wrote no latency report at {rate_hz} Hz")
         data = json.loads(report.read_text())

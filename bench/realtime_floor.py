@@ -166,6 +166,10 @@ def measure(rate_hz: float, duration_s: float, warmup_s: float = 3.0, priority: 
     ``transport`` is "socket" or "ros" (``env``: the processes' environment, for ROS)."""
     if transport not in ("socket", "ros"):
         raise ValueError(f"transport {transport!r}: expected 'socket' or 'ros'")
+    if not duration_s > warmup_s >= 0.0:
+        raise ValueError(f"duration_s={duration_s} must exceed warmup_s={warmup_s} (>= 0)")
+    from procs import stop_all
+
     with tempfile.TemporaryDirectory() as tmp:
         procs = [subprocess.Popen([sys.executable, __file__, "--role", role, tmp, str(rate_hz),
                                    str(duration_s), str(warmup_s), str(priority), cpus or "-",
@@ -176,10 +180,7 @@ def measure(rate_hz: float, duration_s: float, warmup_s: float = 3.0, priority: 
         try:
             out, _ = procs[0].communicate(timeout=duration_s + 60)
         finally:
-            for p in procs[1:]:
-                p.terminate()
-            for p in procs[1:]:
-                p.wait(timeout=10)
+            stop_all(procs, timeout_s=10.0)
     result = json.loads(out)
     result["rate_hz"] = rate_hz
     result["duration_s"] = duration_s

@@ -54,3 +54,20 @@ def test_coarse_clock_leaves_the_run_unchanged_sample_for_sample():
     assert len(every_sample.time_s) == len(coarse.time_s) >= 250
     for field in ("time_s", "reference_m", "truth_m", "measured_m", "output_ma"):
         assert np.array_equal(getattr(every_sample, field), getattr(coarse, field)), field
+
+
+@pytest.mark.slow
+def test_recorded_run_keeps_a_log_time_per_sample(tmp_path):
+    # The recorder stamps messages with the node clock, so a recorded run keeps /clock every
+    # sample: each A/D frame has its own log time, 4 ms after the one before.
+    from bag_helpers import read_mcap
+
+    from hammer_control.cell.experiments import ControllerSetup, experiment
+    from hammer_control.cell.runner import run_experiment
+    from hammer_msgs_py import Topics
+
+    exp = replace(experiment("constant"), duration_s=0.5)
+    run_experiment(exp, ControllerSetup("pid_paper", "pid"), bag_path=tmp_path / "bag")
+    stamps = [s for t, s, _ in read_mcap(tmp_path / "bag") if t == Topics.ADC]
+    assert len(stamps) >= 125
+    assert {b - a for a, b in zip(stamps, stamps[1:])} == {4_000_000}

@@ -231,6 +231,16 @@ def test_coarse_clock_stamps_keep_the_watchdog_quiet_and_it_still_trips(h):
     assert h.ctrl.report.counters["watchdog_trips"] == 1
 
 
+def test_a_state_stamped_far_ahead_does_not_hold_the_watchdog_off(h):
+    h.send_state()
+    assert h.arm().success
+    h.send_state(advance=False, msg=HammerState(h.t + 1000.0, 0.6, 0.0, 0.0, 0.0).to_msg())
+    for _ in range(7):  # no state for longer than the timeout on the clock
+        h.t += DT
+        h.set_clock(h.t)
+    assert spin_until(h.ex, lambda: h.ctrl.safety.mode == "stale", 5.0)
+
+
 def test_live_parameters_validated_and_refused_with_reason(h):
     h.send_state()
     assert h.set_param("mode", "pid").successful

@@ -32,6 +32,13 @@ def test_sample_time_on_simulated_time_is_the_later_of_clock_and_stamp():
     assert runtime.sample_now_s(clock) == pytest.approx(10.0)
 
 
+def test_a_stamp_far_ahead_of_the_simulated_clock_is_not_the_time():
+    # One wrongly stamped sample must not hold the watchdogs off until its time comes.
+    clock = FakeClock(10.0, simulated=True)
+    assert runtime.sample_now_s(clock, 10.0 + runtime.MAX_STAMP_LEAD_S) == pytest.approx(10.5)
+    assert runtime.sample_now_s(clock, 1000.0) == pytest.approx(10.0)
+
+
 def test_sample_time_on_wall_time_ignores_stamps():
     # Another machine's clock ahead of ours must not move our watchdogs.
     clock = FakeClock(10.0, simulated=False)
@@ -127,3 +134,47 @@ def test_signal_ends_the_node_between_callbacks_never_inside_one(tmp_path, signa
             proc.kill()
     # The callback ran to its end, then the node was closed.
     assert marks.read_text() == "finished closed"
+
+
+NODE_STUCK_IN_CLOSE = r"""
+import sys, time
+from pathlib import Path
+from rclpy.node import Node
+from hammer_msgs_py.runtime import run_node
+
+marks = Path(sys.argv[1])
+
+class Stuck(Node):
+    def __init__(self):
+        super().__init__("stuck_in_close")
+        marks.write_text("running")
+
+    def close(self):
+        marks.write_text("closing")
+        time.sleep(60)
+
+sys.exit(run_node(lambda args: Stuck(), prog="stuck", description="test node", argv=["--ros-args"]))
+"""
+
+
+def test_a_second_signal_ends_a_node_stuck_on_its_way_out(tmp_path):
+    import signal
+    import time
+
+    marks = tmp_path / "marks"
+    marks.write_text("")
+    proc = subprocess.Popen([sys.executable, "-c", NODE_STUCK_IN_CLOSE, str(marks)],
+                            env=dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path)))
+    try:
+        for expected in ("running", "closing"):
+            deadline = time.monotonic() + 30
+            while marks.read_text() != expected and time.monotonic() < deadline:
+                time.sleep(0.01)
+            assert marks.read_text() == expected
+            if expected == "running":
+                proc.send_signal(signal.SIGINT)
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=10) == -signal.SIGINT
+    finally:
+        if proc.poll() is None:
+            proc.kill()

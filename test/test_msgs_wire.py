@@ -132,3 +132,20 @@ def test_layout_that_disagrees_with_rclpy_is_refused_at_build():
     missing_field = wire.FixedLayout().u32(0).u32(0).u32(2)
     with pytest.raises(ValueError):
         missing_field.check(serialize_message(msg), ())
+
+
+def test_stamp_beyond_int32_seconds_refused_not_crashed():
+    with pytest.raises(ContractError, match="int32"):
+        dataclasses.replace(STATE, sample_time_s=2.0 ** 31).to_bytes()
+    assert HammerState.from_bytes(dataclasses.replace(STATE, sample_time_s=2.0 ** 31 - 1.0).to_bytes())
+
+
+def test_value_checks_refuse_a_wrong_count_and_read_iterators_once():
+    good = LABELLED[0].values()
+    for wrong in (good[:-1], good + [0.0]):
+        with pytest.raises(ContractError, match="expected 4 values"):
+            AdcFrame.pack_values(wrong)
+    bad = list(good)
+    bad[2] = 50.0
+    with pytest.raises(ContractError, match="ram_position_v"):
+        AdcFrame._decoder.check(v for v in bad)

@@ -93,6 +93,10 @@ class LabelledDecoder:
 
     def check(self, values) -> list[float]:
         """``values`` (in the order of ``self.labels``) as floats, each finite and in range."""
+        values = list(values)
+        if len(values) != len(self.labels):
+            raise ContractError(f"{self.kind}.data", len(values),
+                                f"expected {len(self.labels)} values for labels {list(self.labels)}")
         out = [float(v) for v in values]
         for value, (low, high) in zip(out, self._finite_limits):
             if not low <= value <= high:

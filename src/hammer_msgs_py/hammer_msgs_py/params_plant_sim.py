@@ -31,7 +31,7 @@ PLANT_SIM_PARAMS = register(Nodes.PLANT_SIM, (
     ParamSpec("clock_every_n_samples", 1,
               "lockstep: publish /clock every n-th sample; nodes on simulated time read the "
               "finer sample time from the stamps in between (a coarser clock costs less per sample)",
-              "", min=1, max=1000),
+              "", min=1, max=100),
     ParamSpec("truth_every_n_samples", 1, "publish truth and pressures every n-th sample", "",
               min=1, max=10000),
     ParamSpec("latency_report_file", "",

@@ -116,16 +116,24 @@ def paused_garbage_collector():
             gc.enable()
 
 
+# How far a sample's stamp may run ahead of a simulated clock and still count as the time:
+# the plant publishes /clock at least every this often (clock_every_n_samples is bounded
+# to match), so a stamp further ahead is wrong, not early.
+MAX_STAMP_LEAD_S = 0.5
+
+
 def sample_now_s(clock, stamp_s: float | None = None) -> float:
     """A node's time, in seconds, on receiving a sample stamped ``stamp_s``.
 
     On simulated time the plant may publish /clock only every n-th sample
     (``clock_every_n_samples``); the sample's stamp is a reading of the same clock, finer, so
-    the later of the two is the time.  On wall time the clock alone is the time: a stamp from
-    another machine's clock must not move it.
+    the later of the two is the time, as long as the stamp is at most ``MAX_STAMP_LEAD_S``
+    ahead (a stamp far in the future must not hold a watchdog off).  On wall time the clock
+    alone is the time: a stamp from another machine's clock must not move it.
     """
     now_s = clock.now().nanoseconds * 1e-9
-    if stamp_s is not None and stamp_s > now_s and clock.ros_time_is_active:
+    if (stamp_s is not None and now_s < stamp_s <= now_s + MAX_STAMP_LEAD_S
+            and clock.ros_time_is_active):
         return stamp_s
     return now_s
 
@@ -154,7 +162,11 @@ class StopRequest:
         return self
 
     def _on_signal(self, signum, _frame) -> None:
+        import signal
+
         self.signal = signum
+        # A second signal ends the process at once (a node stuck in close(), say).
+        signal.signal(signum, signal.SIG_DFL)
 
 
 def init_ros(args=None, **kwargs) -> StopRequest:

@@ -8,6 +8,9 @@ from builtin_interfaces.msg import Duration, Time
 from .errors import ContractError
 
 
+STAMP_SEC_MAX = 2 ** 31 - 1  # builtin_interfaces/Time.sec is int32
+
+
 def stamp_to_s(stamp: Time | Duration) -> float:
     return stamp.sec + stamp.nanosec * 1e-9
 
@@ -20,6 +23,8 @@ def s_to_sec_nanosec(seconds: float) -> tuple[int, int]:
     nanosec = int(round((seconds - sec) * 1e9))
     if nanosec >= 1_000_000_000:
         sec, nanosec = sec + 1, nanosec - 1_000_000_000
+    if sec > STAMP_SEC_MAX:
+        raise ContractError("stamp", seconds, f"beyond a stamp's int32 seconds ({STAMP_SEC_MAX} s)")
     return sec, nanosec
 
 

@@ -158,7 +158,9 @@ class PlantSimNode(Node):
 
     @staticmethod
     def _timeout_poll_s(values: dict) -> float:
-        return values["lockstep_timeout_s"] / 4.0
+        # A quarter of the timeout: a late command is stepped within 1.25 timeouts (and the
+        # poll is never faster than 1 ms of wall time).
+        return max(values["lockstep_timeout_s"] / 4.0, 0.001)
 
     def _on_timeout(self) -> None:
         if not self._started or self._closed:

@@ -58,6 +58,7 @@ class SensorDriverNode(Node):
     def __init__(self, *, context=None, parameter_overrides=None) -> None:
         super().__init__(Nodes.SENSOR_DRIVER, context=context,
                          parameter_overrides=parameter_overrides)
+        self._last_frame_time_s: float | None = None
         self._values = declare(self, SENSOR_DRIVER_PARAMS, on_change=self._on_parameters)
         try:
             config = config_from_params(self._values)
@@ -115,10 +116,12 @@ class SensorDriverNode(Node):
         except ContractError as err:
             counter, channel, value = classify_refusal(err)
             self.last_refusal = str(err)
-            self.core.refuse(self._now_s(), counter, str(err), channel, value)
+            # Not before the last good frame's time: events stay in order on a coarse clock.
+            self.core.refuse(self._now_s(self._last_frame_time_s), counter, str(err), channel, value)
             self._changed()
             return
         now_s = self._now_s(frame.sample_time_s)
+        self._last_frame_time_s = frame.sample_time_s
         state = self.core.process(now_s, frame.sample_time_s, frame.sequence,
                                   frame.ram_position_v, frame.servo_position_v)
         if state is not None:

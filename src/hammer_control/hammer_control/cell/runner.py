@@ -31,9 +31,10 @@ from .experiments import ControllerSetup, Experiment
 from .indices import TrackingIndices, tracking_indices
 
 CELL_NODE_NAME = "cell"
-# Lockstep: /clock every 100 ms of simulated time rather than every sample.  Each /clock
-# message wakes every node on simulated time and its timers, which cost more than the
-# sample itself; the nodes read the exact sample time from the stamps (sample_now_s).
+# Lockstep: /clock every 100 ms of simulated time rather than every sample (unless a bag is
+# recorded).  Each /clock message wakes every node on simulated time and its timers, which
+# cost more than the sample itself; the nodes read the exact sample time from the stamps
+# (sample_now_s).
 CELL_CLOCK_PERIOD_S = 0.1
 
 
@@ -131,7 +132,10 @@ def build_graph(context, controller: ControllerSetup, *, initial_ram_height_m: f
 
     sim = {"use_sim_time": plant_mode == "lockstep"}
     plant_values = {"mode": plant_mode, "sample_rate_hz": float(sample_rate_hz),
-                    "clock_every_n_samples": max(1, round(clock_period_s * sample_rate_hz)),
+                    # A recorded run keeps /clock every sample: the recorder stamps each
+                    # message with the node clock, and a bag replays by those stamps.
+                    "clock_every_n_samples": 1 if bag_path is not None else max(
+                        1, round(clock_period_s * sample_rate_hz)),
                     "initial_ram_height_m": float(initial_ram_height_m),
                     "initial_servo_position_m": 0.0,
                     "initial_workpiece_height_m": float(workpiece_height_m)}

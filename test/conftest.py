@@ -76,6 +76,22 @@ def spin_until(executor, predicate, timeout_s: float = 5.0, step_s: float = 0.01
     return runtime_spin_until(executor, predicate, timeout_s, step_s)
 
 
+def call_service(executor, client, request, timeout_s: float = 5.0):
+    """Call ``client`` with ``request`` once its service is ready; spin until the response."""
+    assert spin_until(executor, client.service_is_ready, timeout_s), client.srv_name
+    future = client.call_async(request)
+    assert spin_until(executor, future.done, timeout_s), client.srv_name
+    return future.result()
+
+
+def call_trigger(executor, node, service_name: str, timeout_s: float = 5.0):
+    """Call the std_srvs/Trigger service ``service_name`` from ``node``; the response."""
+    from std_srvs.srv import Trigger
+
+    return call_service(executor, node.create_client(Trigger, service_name), Trigger.Request(),
+                        timeout_s)
+
+
 def spin_for(executor, duration_s: float, step_s: float = 0.01) -> None:
     """Spin ``executor`` for ``duration_s`` of wall time."""
     deadline = time.monotonic() + duration_s

@@ -14,7 +14,7 @@ from std_srvs.srv import Trigger
 
 from bag_helpers import (exe, msg_class, plain, qos_of, sample_messages, sub_env, type_of,
                          write_bag)
-from conftest import spin_until
+from conftest import call_trigger, spin_until
 from hammer_msgs_py.names import Services, Topics
 from hammer_sensors.bag.player_node import BagPlayer
 from hammer_sensors.bag.recorder_node import BagRecorder
@@ -116,27 +116,19 @@ def test_loop_plays_again(ros_context, executor, tmp_path):
     assert player.loops >= 2
 
 
-def call(executor, node, name):
-    client = node.create_client(Trigger, name)
-    assert spin_until(executor, client.service_is_ready, 5.0), name
-    future = client.call_async(Trigger.Request())
-    assert spin_until(executor, future.done, 5.0)
-    return future.result()
-
-
 def test_pause_step_resume_services(ros_context, executor, tmp_path):
     bag = write_bag(tmp_path / "bag", n=6, period_ns=10**9)  # 1 s apart: only steps move it
     listener = Listener(ros_context, executor, [A], clock=False)
     player = make_player(ros_context, executor, bag, start_paused=True)
     wait_publishers_matched(executor, player)
     for k in range(3):
-        assert call(executor, listener.node, Services.PLAYER_STEP).success
+        assert call_trigger(executor, listener.node, Services.PLAYER_STEP).success
         assert spin_until(executor, lambda: len(listener.got) == k + 1, 5.0)
     assert listener.values() == [0.0, 1.0, 2.0]
     assert player.paused
     player.set_rate(1000.0)
-    assert call(executor, listener.node, Services.PLAYER_RESUME).success
-    assert not call(executor, listener.node, Services.PLAYER_STEP).success  # not paused
+    assert call_trigger(executor, listener.node, Services.PLAYER_RESUME).success
+    assert not call_trigger(executor, listener.node, Services.PLAYER_STEP).success  # not paused
     assert spin_until(executor, player.done.is_set, 10.0)
     assert spin_until(executor, lambda: len(listener.got) == 6, 5.0)
     assert listener.values() == [float(k) for k in range(6)]
@@ -150,12 +142,12 @@ def test_pause_service_stops_playback(ros_context, executor, tmp_path):
     wait_publishers_matched(executor, player)
     player.step()
     assert spin_until(executor, lambda: len(listener.got) == 1, 5.0)
-    assert call(executor, listener.node, Services.PLAYER_RESUME).success
-    assert call(executor, listener.node, Services.PLAYER_PAUSE).success
+    assert call_trigger(executor, listener.node, Services.PLAYER_RESUME).success
+    assert call_trigger(executor, listener.node, Services.PLAYER_PAUSE).success
     assert player.paused
     from hammer_msgs_py.names_bag import BagServices
-    assert call(executor, listener.node, BagServices.PLAYER_IS_PAUSED).success
-    assert call(executor, listener.node, BagServices.PLAYER_TOGGLE).success
+    assert call_trigger(executor, listener.node, BagServices.PLAYER_IS_PAUSED).success
+    assert call_trigger(executor, listener.node, BagServices.PLAYER_TOGGLE).success
     assert not player.paused
 
 

@@ -6,11 +6,10 @@ import pytest
 import rclpy
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
-from std_srvs.srv import Trigger
 
 from bag_helpers import (metadata, metadata_counts, msg_class, plain, qos_of, read_mcap,
                          read_rosbags, sample_messages, type_of)
-from conftest import spin_until
+from conftest import call_trigger, spin_until
 from hammer_msgs_py.contract import cell_topics
 from hammer_msgs_py.names import Services, Topics
 from hammer_sensors.bag.reader import BagReader
@@ -144,14 +143,6 @@ def test_sim_time_stamps_the_bag(ros_context, executor, tmp_path):
     assert stamps == [7_004_000_000, 7_008_000_000, 7_012_000_000]
 
 
-def call(executor, node, name, srv=Trigger):
-    client = node.create_client(srv, name)
-    assert spin_until(executor, client.service_is_ready, 5.0), name
-    future = client.call_async(srv.Request())
-    assert spin_until(executor, future.done, 5.0)
-    return future.result()
-
-
 def test_pause_resume_and_split_services(ros_context, executor, tmp_path):
     from std_msgs.msg import Float64
     topics = [Topics.VALVE_COMMAND]
@@ -159,14 +150,14 @@ def test_pause_resume_and_split_services(ros_context, executor, tmp_path):
     rec = make_recorder(ros_context, executor, tmp_path / "bag", topics)
     wait_matched(executor, pubs, rec, topics)
     publish_and_wait(executor, pubs, rec, {Topics.VALVE_COMMAND: Float64(data=1.0)})
-    assert call(executor, pubs.node, Services.RECORDER_PAUSE).success
+    assert call_trigger(executor, pubs.node, Services.RECORDER_PAUSE).success
     assert rec.paused
     pubs.pubs[Topics.VALVE_COMMAND].publish(Float64(data=99.0))  # dropped while paused
     from hammer_msgs_py.names_bag import BagServices
-    assert call(executor, pubs.node, BagServices.RECORDER_IS_PAUSED).success
-    assert call(executor, pubs.node, Services.RECORDER_RESUME).success
+    assert call_trigger(executor, pubs.node, BagServices.RECORDER_IS_PAUSED).success
+    assert call_trigger(executor, pubs.node, Services.RECORDER_RESUME).success
     assert not rec.paused
-    assert call(executor, pubs.node, BagServices.RECORDER_SPLIT).success
+    assert call_trigger(executor, pubs.node, BagServices.RECORDER_SPLIT).success
     publish_and_wait(executor, pubs, rec, {Topics.VALVE_COMMAND: Float64(data=2.0)})
     summary = rec.close()
     assert summary.counts == {Topics.VALVE_COMMAND: 2}

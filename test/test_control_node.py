@@ -9,7 +9,7 @@ from std_msgs.msg import Float64, Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from conftest import spin_until
+from conftest import call_service, spin_until
 from diagnostic_msgs.msg import DiagnosticArray
 from hammer_msgs_py.adapters import ControllerStatus, HammerState
 from hammer_msgs_py.diagnostics import status_counters
@@ -73,9 +73,7 @@ class Harness:
         return self.commands[-1]
 
     def call(self, client, request):
-        future = client.call_async(request)
-        assert spin_until(self.ex, future.done, 5.0)
-        return future.result()
+        return call_service(self.ex, client, request)
 
     def arm(self, on=True):
         return self.call(self.arm_cli, SetBool.Request(data=on))

@@ -12,7 +12,7 @@ from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
-from conftest import spin_until
+from conftest import call_service, spin_until
 from hammer_msgs_py.adapters import BlowReport, HammerState, ReferenceTrajectory
 from hammer_msgs_py.names import Services, Topics
 from hammer_msgs_py.qos import EVENT_QOS, REFERENCE_QOS, SAMPLE_QOS
@@ -56,13 +56,6 @@ def cell(ros_context, executor):
     return make
 
 
-def call(executor, client, timeout_s=5.0):
-    assert client.wait_for_service(timeout_sec=5.0)
-    future = client.call_async(Trigger.Request())
-    assert spin_until(executor, future.done, timeout_s)
-    return future.result()
-
-
 def feed(executor, planner, probe, t, position, velocity):
     """Publish one state and spin until the planner has handled it."""
     count = planner.report.counters["states"] + planner.report.counters["states_refused"]
@@ -82,7 +75,7 @@ def as_trajectory(ref: ReferenceTrajectory) -> RamTrajectory:
 
 def test_strike_without_state_is_refused(cell, executor):
     planner, probe = cell()
-    response = call(executor, probe.strike)
+    response = call_service(executor, probe.strike, Trigger.Request())
     assert not response.success and "no state" in response.message
     assert planner.report.counters["requests_refused"] == 1
 
@@ -143,7 +136,7 @@ def test_single_blow_publishes_the_cycle_and_one_labelled_report(cell, executor)
     planner, probe = cell(energy_j=12000.0)
     t = 0.004
     feed(executor, planner, probe, t, 0.9, 0.0)
-    response = call(executor, probe.strike)
+    response = call_service(executor, probe.strike, Trigger.Request())
     assert response.success, response.message
     assert spin_until(executor, lambda: len(probe.references) == 1)
     cycle = as_trajectory(probe.references[0])
@@ -177,10 +170,10 @@ def test_single_blow_publishes_the_cycle_and_one_labelled_report(cell, executor)
 def test_stop_before_the_strike_returns_and_ends(cell, executor):
     planner, probe = cell(energy_j=12000.0)
     feed(executor, planner, probe, 0.004, 0.9, 0.0)
-    assert call(executor, probe.strike).success
-    assert not call(executor, probe.strike).success  # one program at a time
+    assert call_service(executor, probe.strike, Trigger.Request()).success
+    assert not call_service(executor, probe.strike, Trigger.Request()).success  # one program at a time
     feed(executor, planner, probe, 0.008, 0.9, 0.0)
-    response = call(executor, probe.stop)
+    response = call_service(executor, probe.stop, Trigger.Request())
     assert response.success and "safe return" in response.message
     t = 0.008
     while planner.running and t < 5.0:
@@ -188,7 +181,7 @@ def test_stop_before_the_strike_returns_and_ends(cell, executor):
         feed(executor, planner, probe, t, 0.9, 0.0)
     assert not planner.running and probe.blows == []
     assert "stopped" in planner.last_outcome
-    assert call(executor, probe.stop).message.startswith("idle")
+    assert call_service(executor, probe.stop, Trigger.Request()).message.startswith("idle")
 
 
 def test_example_pass_schedule_end_to_end_with_the_plant_core(cell, executor):
@@ -212,7 +205,7 @@ def test_example_pass_schedule_end_to_end_with_the_plant_core(cell, executor):
         loop.step()
 
     step_and_feed()
-    response = call(executor, probe.strike)
+    response = call_service(executor, probe.strike, Trigger.Request())
     assert response.success, response.message
     while (planner.running or applied < len(probe.references)) and loop.plant.truth.time_s < 80.0:
         step_and_feed()
@@ -262,7 +255,7 @@ def test_refusals_are_counted_on_diagnostics(cell, executor):
     received = []
     probe.create_subscription(DiagnosticArray, Topics.DIAGNOSTICS, received.append, DIAGNOSTICS_QOS)
     assert not planner.set_parameters([Parameter("energy_j", value=60e3)])[0].successful
-    assert not call(executor, probe.strike).success  # no state yet
+    assert not call_service(executor, probe.strike, Trigger.Request()).success  # no state yet
     planner.publish_diagnostics()
     assert spin_until(executor, lambda: any(s.name.startswith("planner") for m in received for s in m.status))
     status = next(s for m in received for s in m.status if s.name.startswith("planner"))

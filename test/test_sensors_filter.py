@@ -178,6 +178,7 @@ def test_phase_masks_cover_the_burst():
     dict(jerk_density_m2ps5=-1.0), dict(max_speed_mps=math.inf), dict(gate_sigma=0.0),
     dict(rebound_fraction=-0.1), dict(max_inflation=0.5), dict(reacquire_samples=1),
     dict(reacquire_samples=2.5), dict(max_coast_s=0.0),
+    dict(coast_accel_decay=1.5), dict(hard_stops_m=(0.1, 0.0)), dict(stop_zones_m=((0.2, 0.1),)),
 ])
 def test_bad_config_refused(kw):
     args = dict(measurement_noise_m=0.001, jerk_density_m2ps5=1e4, max_speed_mps=12.0,
@@ -237,12 +238,3 @@ def test_coast_decays_the_servo_acceleration():
     f.coast(20 * DT)
     assert f.a == pytest.approx(100.0)
 
-
-@pytest.mark.parametrize("kw", [dict(coast_accel_decay=1.5), dict(hard_stops_m=(0.1, 0.0)),
-                                dict(stop_zones_m=((0.2, 0.1),))])
-def test_bad_stop_and_decay_settings_refused(kw):
-    args = dict(measurement_noise_m=0.001, jerk_density_m2ps5=1e4, max_speed_mps=12.0,
-                max_accel_mps2=150.0)
-    args.update(kw)
-    with pytest.raises(FilterConfigError):
-        FilterConfig(**args)

@@ -19,7 +19,6 @@ as JSON.
 from __future__ import annotations
 
 import json
-import os
 import selectors
 import socket
 import subprocess
@@ -34,19 +33,12 @@ for _package in ("hammer_msgs_py", "hammer_plant"):  # the latency bookkeeping a
 ROLES = ("plant", "driver", "controller")
 
 
-def _realtime(priority: int, cpus: str) -> bool:
-    import gc
+def _realtime(priority: int) -> bool:
+    """What a node gets (hammer_msgs_py.runtime): the collector frozen and off, SCHED_FIFO."""
+    from hammer_msgs_py.runtime import apply_realtime_priority, quiet_garbage_collector
 
-    if cpus:
-        os.sched_setaffinity(0, {int(c) for c in cpus.split(",")})
-    gc.collect()
-    gc.freeze()
-    gc.disable()
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
-        return True
-    except (OSError, AttributeError):
-        return False
+    quiet_garbage_collector()
+    return apply_realtime_priority(priority)
 
 
 def _socket(directory: Path, role: str) -> socket.socket:
@@ -191,18 +183,18 @@ def measure(rate_hz: float, duration_s: float, warmup_s: float = 3.0, priority: 
 def _main(argv: list[str]) -> int:
     if argv and argv[0] == "--role":
         role, directory, rate, duration, warmup, priority, cpus, transport = argv[1:9]
-        cpus = "" if cpus == "-" else cpus
+        from hammer_msgs_py.runtime import apply_cpu_affinity
+
+        apply_cpu_affinity("" if cpus == "-" else cpus)  # before rclpy: its threads inherit it
         if transport == "ros":
-            if cpus:  # before rclpy starts, so that its threads inherit it
-                os.sched_setaffinity(0, {int(c) for c in cpus.split(",")})
             fifo = []
             summary = _ros_role(role, float(rate), float(duration), float(warmup),
-                                lambda: fifo.append(_realtime(int(priority), cpus)))
+                                lambda: fifo.append(_realtime(int(priority))))
             if summary is not None:
                 summary["under_sched_fifo"] = bool(fifo and fifo[0])
                 print(json.dumps(summary))
             return 0
-        fifo = _realtime(int(priority), cpus)
+        fifo = _realtime(int(priority))
         directory = Path(directory)
         if role == "plant":
             summary = _plant(directory, float(rate), float(duration), float(warmup))

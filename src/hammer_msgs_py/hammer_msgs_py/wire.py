@@ -92,7 +92,7 @@ class FixedLayout:
                 args.extend([0] * count)
         self._struct = struct.Struct("".join(fmt))
         self.size = self._struct.size
-        self._value_at = tuple(value_at)
+        self._value_count = len(value_at)
         self._fixed_values = tuple(args[i] for i in fixed_at)
         # pack() lays out (fixed segments + values) in wire order with one C-level getter.
         source = {position: k for k, position in enumerate(fixed_at)}
@@ -107,8 +107,8 @@ class FixedLayout:
     # ---------------------------------------------------------------- codec
     def pack(self, values: Sequence[float]) -> bytes:
         """Bytes of a message with these field values, flattened in wire order."""
-        if len(values) != len(self._value_at):
-            raise ValueError(f"expected {len(self._value_at)} values, got {len(values)}")
+        if len(values) != self._value_count:
+            raise ValueError(f"expected {self._value_count} values, got {len(values)}")
         return self._struct.pack(*self._arrange(self._fixed_values + tuple(values)))
 
     def unpack(self, raw: bytes) -> tuple | None:

@@ -210,6 +210,22 @@ def test_start_up_parameters_are_checked(ros_context):
         make_plant(ros_context, sample_rate_hz=333.0)
     with pytest.raises(ContractError):
         make_plant(ros_context, mode="fast")
+    for bad in (0, 101):
+        with pytest.raises(ContractError, match="clock_every_n_samples"):
+            make_plant(ros_context, clock_every_n_samples=bad)
+
+
+def test_clock_decimation_validated_live(ros_context, executor):
+    plant = make_plant(ros_context)
+    executor.add_node(plant)
+    for bad, reason in ((0, "below minimum"), (101, "above maximum")):
+        result = plant.set_parameters([Parameter("clock_every_n_samples", value=bad)])[0]
+        assert not result.successful and reason in result.reason, result.reason
+    assert plant.parameter_refusals["refused"] == 2
+    # A fractional value is refused by rclpy's own type check, with its reason.
+    result = plant.set_parameters([Parameter("clock_every_n_samples", value=2.5)])[0]
+    assert not result.successful and "INTEGER" in result.reason
+    assert plant.set_parameters([Parameter("clock_every_n_samples", value=25)])[0].successful
 
 
 def test_realtime_mode_publishes_on_the_wall_clock(ros_context, executor):

@@ -4,6 +4,7 @@ from __future__ import annotations
 import math
 import os
 import pty
+import re
 import select
 import subprocess
 import sys
@@ -72,14 +73,21 @@ class Rig:
                   buttons=b if buttons is None else buttons)
         self.joy_pub.publish(msg)
 
-    def hold(self, duration_s, **joy):
+    def hold(self, duration_s, ram_m=None, **joy):
+        """/joy (and, unless ``ram_m`` is None, /hammer/state) every 20 ms for ``duration_s``."""
         end = time.monotonic() + duration_s
         while time.monotonic() < end:
+            if ram_m is not None:
+                self.state(ram_m)
             self.joy(**joy)
             spin_for(self.executor, 0.02)
 
     def state(self, ram_m):
         self.state_pub.publish(HammerState(1.0, ram_m, 0.0, 0.0, 0.0).to_msg())
+
+    def keep_state_fresh(self, ram_m, period_s=0.05):
+        """Publish the measured position ``ram_m`` every ``period_s`` while the test spins."""
+        self.node.create_timer(period_s, lambda: self.state(ram_m))
 
 
 FAST = dict(diagnostics_period_s=0.05, max_rate_mps=2.0)
@@ -104,13 +112,25 @@ def test_joy_with_deadman_publishes_following_the_lever(ros_context, executor):
 
 def test_no_setpoints_without_deadman(ros_context, executor):
     rig = Rig(ros_context, executor, **FAST)
-    rig.hold(0.3, axis=1.0, deadman=0)
+    rig.hold(0.3, axis=1.0, deadman=0, ram_m=1.0)
     assert rig.setpoints == []
+
+
+def test_deadman_without_state_sends_nothing_and_says_why(ros_context, executor):
+    rig = Rig(ros_context, executor, **FAST)
+    rig.hold(0.2, axis=1.0)
+    assert spin_until(executor, lambda: any(level_of(d) == WARN and "waiting for state"
+                                            in d.message for d in rig.diags[-2:]), 5.0)
+    rig.hold(0.1, axis=1.0)
+    assert rig.setpoints == [] and rig.teleop.report.counters["setpoints"] == 0
+    rig.state(0.97)  # above max_setpoint_m: the first setpoint is still where the ram is
+    assert spin_until(executor, lambda: rig.setpoints, 5.0)
+    assert rig.setpoints[0] == 0.97
 
 
 def test_joy_silence_stops_setpoints(ros_context, executor):
     rig = Rig(ros_context, executor, joy_timeout_s=0.1, **FAST)
-    rig.hold(0.3, axis=0.5)
+    rig.hold(0.3, axis=0.5, ram_m=0.5)
     assert rig.setpoints
     spin_for(executor, 0.2)  # beyond the timeout
     count = len(rig.setpoints)
@@ -143,7 +163,7 @@ def test_blow_button_press_publishes_one_request(ros_context, executor):
 ])
 def test_bad_joy_refused_counted_no_setpoint(ros_context, executor, axes, buttons, counter):
     rig = Rig(ros_context, executor, **FAST)
-    rig.hold(0.2, axes=axes, buttons=buttons)
+    rig.hold(0.2, axes=axes, buttons=buttons, ram_m=0.5)
     assert rig.setpoints == []
     assert spin_until(executor, lambda: any(status_counters(d).get(counter, "0") != "0"
                                             for d in rig.diags[-2:]), 5.0)
@@ -156,10 +176,19 @@ def test_keyboard_mode_in_process_with_a_pipe(ros_context, executor):
     read_fd, write_fd = os.pipe()
     try:
         rig = Rig(ros_context, executor, key_fd=read_fd, mode="keyboard", key_step_m=0.05,
-                  initial_setpoint_m=0.4, **FAST)
-        assert spin_until(executor, lambda: len(rig.setpoints) >= 3, 5.0)
-        assert rig.setpoints[-1] == pytest.approx(0.4)
+                  **FAST)
+        # A key before any state: dropped, and the status says why.
+        os.write(write_fd, b"\x1b[A")
+        assert spin_until(executor, lambda: any(level_of(d) == WARN and "waiting for state"
+                                                in d.message for d in rig.diags[-2:]), 5.0)
+        # Fresh states at 0.4 m and no key: idle, nothing sent.
+        rig.keep_state_fresh(0.4)
+        assert spin_until(executor, lambda: any("waiting for a key" in d.message
+                                                for d in rig.diags[-1:]), 5.0)
+        assert rig.setpoints == []
         os.write(write_fd, b"\x1b[A\x1b[A")
+        assert spin_until(executor, lambda: rig.setpoints, 5.0)
+        assert rig.setpoints[0] == 0.4  # engaged where the ram is
         assert spin_until(executor, lambda: rig.setpoints[-1] == pytest.approx(0.5), 5.0)
         os.write(write_fd, b"\x1b[B ")
         assert spin_until(executor, lambda: rig.setpoints[-1] == pytest.approx(0.45)
@@ -212,6 +241,15 @@ def test_keyboard_mode_through_a_pseudo_terminal(ros_context, executor):
     node.create_subscription(JointTrajectory, Topics.REFERENCE,
                              lambda m: setpoints.append(m.points[0].positions[0]), LISTEN_QOS)
     node.create_subscription(Empty, Topics.BLOW_REQUEST, lambda m: blows.append(1), EVENT_QOS)
+    state_pub = node.create_publisher(JointState, Topics.STATE, SAMPLE_QOS)
+    # The ram measured at 0.4 m, fresh all along (the teleop's state timeout is 0.5 s).
+    node.create_timer(0.05, lambda: state_pub.publish(
+        HammerState(1.0, 0.4, 0.0, 0.0, 0.0).to_msg()))
+    diags = []
+    node.create_subscription(DiagnosticArray, Topics.DIAGNOSTICS,
+                             lambda m: diags.extend(s for s in m.status
+                                                    if s.name.startswith("handle_teleop")),
+                             DIAGNOSTICS_QOS)
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join(
         [str(REPO / "src" / p) for p in ("hammer_msgs_py", "hammer_sensors")]
@@ -219,17 +257,24 @@ def test_keyboard_mode_through_a_pseudo_terminal(ros_context, executor):
     master, slave = pty.openpty()
     proc = subprocess.Popen(
         [sys.executable, "-m", "hammer_sensors.teleop_node", "--ros-args",
-         "-p", "mode:=keyboard", "-p", "key_step_m:=0.05", "-p", "initial_setpoint_m:=0.4",
-         "-p", "max_rate_mps:=5.0"],
+         "-p", "mode:=keyboard", "-p", "key_step_m:=0.05", "-p", "max_rate_mps:=5.0",
+         "-p", "diagnostics_period_s:=0.1"],
         stdin=slave, stdout=slave, stderr=slave, env=env, close_fds=True)
     os.close(slave)
     try:
-        banner = _read_until(master, lambda b: b"keyboard mode" in b, 30.0)
-        assert b"arrows up/down" in banner
-        assert spin_until(executor, lambda: len(setpoints) >= 3, 30.0)
-        assert setpoints[-1] == pytest.approx(0.4)
+        banner = _read_until(master, lambda b: b"\n" in b, 30.0)
+        first_line = banner.split(b"\n")[0]
+        assert b"keyboard mode" in first_line and b"waiting for a key" in first_line
+        assert not re.search(rb"setpoint +-?[0-9]", first_line)  # no value, nothing to move to
+        assert b"arrows up/down" in first_line
+        # Idle with fresh states: reported, and nothing sent before a key.
+        assert spin_until(executor, lambda: sum("waiting for a key" in d.message
+                                                for d in diags) >= 3, 30.0)
+        assert setpoints == []
         os.write(master, b"\x1b[A\x1b[A\x1b[A")
-        assert spin_until(executor, lambda: setpoints[-1] == pytest.approx(0.55), 10.0)
+        assert spin_until(executor, lambda: setpoints and setpoints[-1] == pytest.approx(0.55),
+                          10.0)
+        assert setpoints[0] == 0.4  # engaged where the ram is
         os.write(master, b"\x1b[B")
         assert spin_until(executor, lambda: setpoints[-1] == pytest.approx(0.50), 10.0)
         os.write(master, b" ")

@@ -10,10 +10,10 @@ from pathlib import Path
 
 import pytest
 
+from installed import INSTALL, PACKAGES, executable_path, install_env
+
 ROOT = Path(__file__).resolve().parents[1]
-PACKAGES = ("hammer_msgs_py", "hammer_plant", "hammer_sensors", "hammer_control")
 VENV_BIN = Path(sys.executable).parent
-INSTALL = ROOT / "install"
 # ROS packages a module may import; each one imported must be declared in package.xml.
 ROS_PACKAGES = {"rclpy", "std_msgs", "sensor_msgs", "trajectory_msgs", "diagnostic_msgs",
                 "rosgraph_msgs", "builtin_interfaces", "rcl_interfaces", "std_srvs",
@@ -67,21 +67,10 @@ def test_every_entry_point_is_documented():
     assert entry_points() and entry_points() <= set(documented_executables())
 
 
-def _install_env() -> dict[str, str]:
-    env = dict(os.environ)
-    env["AMENT_PREFIX_PATH"] = os.pathsep.join(str(INSTALL / n) for n in PACKAGES)
-    env["PYTHONPATH"] = os.pathsep.join(
-        str(p) for n in PACKAGES for p in (INSTALL / n / "lib").glob("python3*/site-packages"))
-    return env
-
-
 @pytest.mark.parametrize("package, executable", documented_executables())
 def test_ros2_run_pair_resolves_and_prints_help(package, executable):
-    env = _install_env()
-    code = ("import sys, os; from ament_index_python.packages import get_package_prefix;"
-            f"print(os.path.join(get_package_prefix('{package}'), 'lib', '{package}', '{executable}'))")
-    path = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
-                          check=True).stdout.strip()
+    env = install_env()
+    path = executable_path(package, executable)
     assert os.path.isfile(path) and os.access(path, os.X_OK), path
     result = subprocess.run([path, "--help"], env=env, capture_output=True, text=True, timeout=60)
     assert result.returncode == 0, result.stderr

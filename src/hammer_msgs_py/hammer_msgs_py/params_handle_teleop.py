@@ -26,9 +26,11 @@ HANDLE_TELEOP_PARAMS = register(Nodes.HANDLE_TELEOP, (
               min=RAM_HEIGHT_MIN_M, max=RAM_HEIGHT_MAX_M),
     ParamSpec("axis_deadband", 0.05, "deflection treated as zero (velocity mode)", "",
               min=0.0, max=0.9),
-    ParamSpec("min_setpoint_m", 0.05, "lowest setpoint sent", "m",
+    ParamSpec("min_setpoint_m", 0.05, "lowest target the operator can move the ram to (an "
+              "engagement starts where the ram is, even below)", "m",
               min=RAM_HEIGHT_MIN_M, max=RAM_HEIGHT_MAX_M),
-    ParamSpec("max_setpoint_m", 0.95, "highest setpoint sent", "m",
+    ParamSpec("max_setpoint_m", 0.95, "highest target the operator can move the ram to (an "
+              "engagement starts where the ram is, even above)", "m",
               min=RAM_HEIGHT_MIN_M, max=RAM_HEIGHT_MAX_M),
     ParamSpec("max_rate_mps", 0.5, "fastest change of the setpoint", "m/s", min=1e-3, max=10.0),
     ParamSpec("deadman_button", 4, "button that must be held for any setpoint", "",
@@ -38,10 +40,8 @@ HANDLE_TELEOP_PARAMS = register(Nodes.HANDLE_TELEOP, (
               min=0.01, max=10.0),
     ParamSpec("key_step_m", 0.02, "setpoint step per arrow key press (keyboard mode)", "m",
               min=1e-4, max=0.5),
-    ParamSpec("initial_setpoint_m", 0.5, "start point when no measured ram position is known",
-              "m", min=RAM_HEIGHT_MIN_M, max=RAM_HEIGHT_MAX_M),
-    ParamSpec("state_timeout_s", 0.5, "a measured position older than this is not used as the "
-              "start point", "s", min=1e-3, max=60.0),
+    ParamSpec("state_timeout_s", 0.5, "an engagement starts only from a measured ram position "
+              "younger than this; without one nothing is sent", "s", min=1e-3, max=60.0),
     ParamSpec("publish_rate_hz", 50.0, "rate of reference messages while engaged (the bound)",
               "Hz", min=1.0, max=250.0, read_only=True),
     ParamSpec("diagnostics_period_s", 1.0, "period of the /diagnostics report", "s",

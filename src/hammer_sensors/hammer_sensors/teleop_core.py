@@ -1,13 +1,20 @@
 """Operating-handle shaping: handle or keys -> a safe ram position setpoint (no ROS).
 
-* :class:`SetpointShaper` limits the setpoint to ``[min_setpoint_m, max_setpoint_m]`` and its
-  rate to ``max_rate_mps``, and starts each engagement where the ram is (bumpless).
+Nothing is sent before the operator acts (the deadman held, an arrow key), and nothing
+before a fresh measured ram position is known: each engagement starts exactly where the ram
+is, even outside the handle's range ``[min_setpoint_m, max_setpoint_m]`` (that range limits
+where the operator can move the ram, not where it already is), clamped only into the
+contract's ram range.
+
+* :class:`SetpointShaper` starts each engagement at the measured position and rate-limits
+  the setpoint toward a target by ``max_rate_mps``.
 * :class:`JoyMapper` maps one handle axis to the target (``position`` mode: the axis is the
   lever position; ``velocity`` mode: the axis is the setpoint's speed), needs the deadman
   button held, stops when ``/joy`` goes silent for ``joy_timeout_s`` (so a driver that
   repeats its last message forever cannot keep the ram moving), and turns a press of the
   blow button into exactly one blow request.
-* :class:`KeyboardMapper` does the same for arrow keys and the space bar.
+* :class:`KeyboardMapper` does the same for arrow keys and the space bar; the first arrow
+  key engages it.
 """
 from __future__ import annotations
 
@@ -15,8 +22,18 @@ import math
 from dataclasses import dataclass
 from typing import Sequence
 
+from hammer_msgs_py.names import RAM_HEIGHT_MAX_M, RAM_HEIGHT_MIN_M
+
 POSITION_MODE = "position"
 VELOCITY_MODE = "velocity"
+
+# Tick states (the node reports them).
+ENGAGED = "engaged"
+WAITING_FOR_JOY = "waiting"  # no valid /joy yet
+JOY_TIMEOUT = "joy_timeout"
+NO_DEADMAN = "no_deadman"
+WAITING_FOR_KEY = "waiting_for_key"
+WAITING_FOR_STATE = "waiting_for_state"  # the operator acts, but no fresh measured position
 
 
 class TeleopConfigError(ValueError):
@@ -45,13 +62,12 @@ class TeleopConfig:
     blow_button: int = 0
     joy_timeout_s: float = 0.5
     key_step_m: float = 0.02
-    initial_setpoint_m: float = 0.5  # start point when no measured state is known
-    state_timeout_s: float = 0.5  # a measured position older than this is not used
+    state_timeout_s: float = 0.5  # a measured position older than this does not start an engagement
 
     def __post_init__(self) -> None:
         for name in ("axis_scale", "axis_center_m", "axis_deadband", "min_setpoint_m",
                      "max_setpoint_m", "max_rate_mps", "joy_timeout_s", "key_step_m",
-                     "initial_setpoint_m", "state_timeout_s"):
+                     "state_timeout_s"):
             value = getattr(self, name)
             if not isinstance(value, (int, float)) or not math.isfinite(value):
                 raise TeleopConfigError(f"{name}={value!r}: must be a finite number")
@@ -69,6 +85,10 @@ class TeleopConfig:
             raise TeleopConfigError("axis_scale=0: must not be zero (negative inverts the axis)")
         if not 0.0 <= self.axis_deadband < 1.0:
             raise TeleopConfigError(f"axis_deadband={self.axis_deadband!r}: must be in [0, 1)")
+        for name in ("axis_center_m", "min_setpoint_m", "max_setpoint_m"):
+            if not RAM_HEIGHT_MIN_M <= getattr(self, name) <= RAM_HEIGHT_MAX_M:
+                raise TeleopConfigError(f"{name}={getattr(self, name)!r}: must be in the ram "
+                                        f"range [{RAM_HEIGHT_MIN_M:g}, {RAM_HEIGHT_MAX_M:g}] m")
         if not self.max_setpoint_m > self.min_setpoint_m:
             raise TeleopConfigError(
                 f"max_setpoint_m={self.max_setpoint_m!r}: must be above min_setpoint_m="
@@ -78,11 +98,27 @@ class TeleopConfig:
                 raise TeleopConfigError(f"{name}={getattr(self, name)!r}: must be > 0")
 
     def clip(self, position_m: float) -> float:
+        """``position_m`` limited to the handle's setpoint range."""
         return min(self.max_setpoint_m, max(self.min_setpoint_m, position_m))
+
+    def nudge(self, target_m: float, delta_m: float) -> float:
+        """``target_m`` moved by ``delta_m``, limited to the handle range widened to include
+        ``target_m``: a target outside the range (where the ram started) moves only as the
+        operator asks, back toward the range, never jumps into it or away from it."""
+        if delta_m == 0.0:
+            return target_m
+        low = min(self.min_setpoint_m, target_m)
+        high = max(self.max_setpoint_m, target_m)
+        return min(high, max(low, target_m + delta_m))
+
+
+def clamp_to_ram_range(position_m: float) -> float:
+    """A measured position as a valid reference: sensor noise can read just beyond the stops."""
+    return min(RAM_HEIGHT_MAX_M, max(RAM_HEIGHT_MIN_M, position_m))
 
 
 class SetpointShaper:
-    """Clip and rate-limit a target into the published setpoint."""
+    """Start at the measured position; rate-limit the setpoint toward a target."""
 
     def __init__(self, config: TeleopConfig) -> None:
         self.config = config
@@ -92,22 +128,26 @@ class SetpointShaper:
         self._measured_time_s = -math.inf
 
     def measured(self, now_s: float, position_m: float) -> None:
-        """The ram's measured position (from /hammer/state), for a bumpless start."""
-        if math.isfinite(position_m):
-            self._measured_m, self._measured_time_s = position_m, now_s
+        """The ram's measured position (from /hammer/state); non-finite readings are ignored."""
+        if isinstance(position_m, (int, float)) and math.isfinite(position_m):
+            self._measured_m, self._measured_time_s = float(position_m), now_s
 
-    def start_point(self, now_s: float) -> float:
-        cfg = self.config
-        if self._measured_m is not None and now_s - self._measured_time_s <= cfg.state_timeout_s:
-            return cfg.clip(self._measured_m)
-        if self.setpoint_m is not None:
-            return self.setpoint_m
-        return cfg.clip(cfg.initial_setpoint_m)
+    def fresh_position(self, now_s: float) -> float | None:
+        """The measured position as a valid reference, or None if none is younger than
+        ``state_timeout_s`` (a future receipt time, after a clock jump back, is not fresh)."""
+        age_s = now_s - self._measured_time_s
+        if self._measured_m is None or not 0.0 <= age_s <= self.config.state_timeout_s:
+            return None
+        return clamp_to_ram_range(self._measured_m)
 
-    def engage(self, now_s: float) -> float:
-        self.setpoint_m = self.start_point(now_s)
+    def engage(self, now_s: float) -> float | None:
+        """Start at the fresh measured position; None (and not engaged) without one."""
+        start_m = self.fresh_position(now_s)
+        if start_m is None:
+            return None
+        self.setpoint_m = start_m
         self._last_time_s = now_s
-        return self.setpoint_m
+        return start_m
 
     def disengage(self) -> None:
         self._last_time_s = None
@@ -117,14 +157,14 @@ class SetpointShaper:
         return self._last_time_s is not None
 
     def step(self, now_s: float, target_m: float) -> float:
-        """Move toward ``target_m`` by at most ``max_rate_mps`` since the last step."""
+        """Move toward ``target_m`` by at most ``max_rate_mps`` since the last step.  Only
+        while engaged; the target is the mapper's (already limited to the handle range)."""
         if not self.engaged:
-            self.engage(now_s)
+            raise RuntimeError("SetpointShaper.step before engage")
         dt = max(0.0, now_s - self._last_time_s)
         self._last_time_s = now_s
         limit = self.config.max_rate_mps * dt
-        target = self.config.clip(target_m)
-        delta = target - self.setpoint_m
+        delta = clamp_to_ram_range(target_m) - self.setpoint_m
         if delta > limit:
             delta = limit
         elif delta < -limit:
@@ -134,11 +174,11 @@ class SetpointShaper:
 
 
 @dataclass
-class JoyTick:
-    """What one tick of the handle mapping produced."""
+class TeleopTick:
+    """What one tick of a mapping produced."""
 
-    setpoint_m: float | None  # None: publish nothing (disengaged or silent)
-    state: str  # "engaged", "no_deadman", "joy_timeout", "waiting"
+    setpoint_m: float | None  # None: publish nothing
+    state: str  # one of the tick states above
 
 
 class JoyMapper:
@@ -190,63 +230,76 @@ class JoyMapper:
             self.blow_requests += 1
         return request
 
-    def tick(self, now_s: float) -> JoyTick:
+    def tick(self, now_s: float) -> TeleopTick:
         """Called at the publish rate: the setpoint to publish now, or None."""
         cfg = self.config
         dt = 0.0 if self._last_tick_s is None else max(0.0, now_s - self._last_tick_s)
         self._last_tick_s = now_s
         if self._last_joy_s is None:
-            return self._disengaged("waiting")
+            return self._disengaged(WAITING_FOR_JOY)
         if not self._fresh(now_s):
             self._blow_pressed = None
-            return self._disengaged("joy_timeout")
+            return self._disengaged(JOY_TIMEOUT)
         if not self._deadman:
-            return self._disengaged("no_deadman")
+            return self._disengaged(NO_DEADMAN)
         shaper = self.shaper
         if not shaper.engaged:
-            self._target_m = shaper.engage(now_s)
+            start_m = shaper.engage(now_s)
+            if start_m is None:
+                return TeleopTick(None, WAITING_FOR_STATE)
+            self._target_m = start_m
             dt = 0.0
         if cfg.axis_mode == POSITION_MODE:
             self._target_m = cfg.clip(cfg.axis_center_m + cfg.axis_scale * self._axis)
         else:
             axis = self._axis if abs(self._axis) >= cfg.axis_deadband else 0.0
-            self._target_m = cfg.clip(self._target_m + cfg.axis_scale * axis * dt)
-        return JoyTick(shaper.step(now_s, self._target_m), "engaged")
+            self._target_m = cfg.nudge(self._target_m, cfg.axis_scale * axis * dt)
+        return TeleopTick(shaper.step(now_s, self._target_m), ENGAGED)
 
-    def _disengaged(self, state: str) -> JoyTick:
+    def _disengaged(self, state: str) -> TeleopTick:
         self.shaper.disengage()
-        return JoyTick(None, state)
+        return TeleopTick(None, state)
 
 
 class KeyboardMapper:
-    """Arrow keys nudge the target, space requests a blow; always engaged while running."""
+    """Arrow keys nudge the target, space requests a blow.  The first arrow key engages
+    (where the ram is measured to be, without moving it further than the key asks); then it
+    stays engaged while the program runs (a terminal has no deadman; q is the stop)."""
+
+    MOVE_KEYS = ("up", "down")
 
     def __init__(self, config: TeleopConfig) -> None:
         self.config = config
         self.shaper = SetpointShaper(config)
         self._target_m: float | None = None
+        self._key_without_state = False
         self.blow_requests = 0
 
-    def _ensure_engaged(self, now_s: float) -> None:
-        if not self.shaper.engaged:
-            self._target_m = self.shaper.engage(now_s)
-
     def on_key(self, now_s: float, key: str) -> bool:
-        """Apply one key ("up", "down", "space"); True if it requests a blow."""
-        self._ensure_engaged(now_s)
-        if key == "up":
-            self._target_m = self.config.clip(self._target_m + self.config.key_step_m)
-        elif key == "down":
-            self._target_m = self.config.clip(self._target_m - self.config.key_step_m)
-        elif key == "space":
+        """Apply one key ("up", "down", "space"); True if it requests a blow.  A move key
+        without a fresh measured position is dropped (the tick says why)."""
+        if key == "space":
             self.blow_requests += 1
             return True
+        if key not in self.MOVE_KEYS:
+            return False
+        if not self.shaper.engaged:
+            start_m = self.shaper.engage(now_s)
+            if start_m is None:
+                self._key_without_state = True
+                return False
+            self._target_m = start_m
+        step_m = self.config.key_step_m if key == "up" else -self.config.key_step_m
+        self._target_m = self.config.nudge(self._target_m, step_m)
         return False
 
     @property
     def target_m(self) -> float | None:
         return self._target_m
 
-    def tick(self, now_s: float) -> float:
-        self._ensure_engaged(now_s)
-        return self.shaper.step(now_s, self._target_m)
+    def tick(self, now_s: float) -> TeleopTick:
+        if self.shaper.engaged:
+            return TeleopTick(self.shaper.step(now_s, self._target_m), ENGAGED)
+        if self._key_without_state and self.shaper.fresh_position(now_s) is None:
+            return TeleopTick(None, WAITING_FOR_STATE)
+        return TeleopTick(None, WAITING_FOR_KEY)

@@ -3,9 +3,10 @@
 joy mode: subscribes /joy; while the deadman is held and /joy is alive, publishes a
 one-point JointTrajectory on /hammer/reference at ``publish_rate_hz``; a press of the blow
 button publishes one std_msgs/Empty on /hammer/handle/blow_request.
-keyboard mode (``--ros-args -p mode:=keyboard``, in a terminal): arrow keys up/down move
-the setpoint by ``key_step_m``, space requests a blow, q quits.
-Both start where the measured ram is (/hammer/state), bumpless, and are rate limited.
+keyboard mode (``--ros-args -p mode:=keyboard``, in a terminal): the first arrow key
+engages; arrow keys up/down move the setpoint by ``key_step_m``, space requests a blow, q quits.
+Both publish nothing before the operator acts, and nothing before a fresh /hammer/state:
+each engagement starts exactly where the ram is measured, then moves rate limited.
 """
 from __future__ import annotations
 
@@ -27,14 +28,16 @@ from hammer_msgs_py.params_handle_teleop import HANDLE_TELEOP_PARAMS, MODE_KEYBO
 from hammer_msgs_py.qos import EVENT_QOS, JOY_QOS, REFERENCE_QOS, SAMPLE_QOS
 from hammer_msgs_py.runtime import attach_diagnostics, run_node
 
-from .teleop_core import JoyMapper, JoyRefused, KeyboardMapper, TeleopConfig, TeleopConfigError
+from .teleop_core import (ENGAGED, JOY_TIMEOUT, NO_DEADMAN, WAITING_FOR_JOY, WAITING_FOR_KEY,
+                          WAITING_FOR_STATE, JoyMapper, JoyRefused, KeyboardMapper,
+                          TeleopConfig, TeleopConfigError, TeleopTick)
 
 _CONFIG_FIELDS = ("axis_index", "axis_mode", "axis_scale", "axis_center_m", "axis_deadband",
                   "min_setpoint_m", "max_setpoint_m", "max_rate_mps", "deadman_button",
-                  "blow_button", "joy_timeout_s", "key_step_m", "initial_setpoint_m",
-                  "state_timeout_s")
+                  "blow_button", "joy_timeout_s", "key_step_m", "state_timeout_s")
 REFUSAL_HOLD_S = 2.0
 KEY_HELP = "arrows up/down: move the ram setpoint, space: blow, q: quit"
+WAITING_LOG_PERIOD_S = 2.0  # throttle of the "waiting for state" log line
 
 
 def teleop_config(values: dict) -> TeleopConfig:
@@ -59,7 +62,7 @@ class HandleTeleopNode(Node):
             self.report.counters[counter] = 0
         self.last_refusal = ""
         self._last_refusal_s = -math.inf
-        self.tick_state = "waiting"
+        self.tick_state = WAITING_FOR_KEY if self.keyboard_mode else WAITING_FOR_JOY
         self.quit_requested = False
         self._on_quit = on_quit
         self._echo = echo
@@ -75,7 +78,8 @@ class HandleTeleopNode(Node):
             self._keys = TerminalKeys(sys.stdin.fileno() if key_fd is None else key_fd)
             if self._echo is None:
                 self._echo = _terminal_echo
-            self._echo(f"handle_teleop keyboard mode: {KEY_HELP}\n")
+            # The first line says it waits: nothing is sent before a key.
+            self._echo(f"handle_teleop keyboard mode: waiting for a key ({KEY_HELP})\n")
         else:
             self.create_subscription(Joy, Topics.JOY, self._on_joy, JOY_QOS)
         self.create_timer(self._period_s, self._on_tick)
@@ -140,20 +144,28 @@ class HandleTeleopNode(Node):
     def _on_tick(self) -> None:
         now_s = self._now_s()
         if self.keyboard_mode:
-            setpoint = self._keyboard_tick(now_s)
-            if self.quit_requested:
+            tick = self._keyboard_tick(now_s)
+            if tick is None:  # quit
                 return
-            self.tick_state = "engaged"
         else:
             tick = self.mapper.tick(now_s)
-            setpoint, self.tick_state = tick.setpoint_m, tick.state
+            if tick.state == WAITING_FOR_STATE:
+                self.get_logger().warning(self._waiting_for_state_text(),
+                                          throttle_duration_sec=WAITING_LOG_PERIOD_S)
+        self.tick_state = tick.state
+        setpoint = tick.setpoint_m
         if setpoint is None:
             return
         msg = ReferenceTrajectory(0.0, (self._period_s,), (setpoint,)).to_msg()
         self._ref_pub.publish(msg)
         self.report.count("setpoints")
 
-    def _keyboard_tick(self, now_s: float) -> float | None:
+    def _waiting_for_state_text(self) -> str:
+        return (f"waiting for state: no {Topics.STATE} younger than "
+                f"{self._values['state_timeout_s']:g} s; nothing sent")
+
+    def _keyboard_tick(self, now_s: float) -> TeleopTick | None:
+        """The keyboard's tick, or None once it quits."""
         for key in self._keys.read_keys():
             self.report.count("keys")
             if key == "q":
@@ -164,13 +176,18 @@ class HandleTeleopNode(Node):
         if self._keys.eof:
             self._quit()
             return None
-        setpoint = self.mapper.tick(now_s)
-        line = (f"setpoint {setpoint:.3f} m  target {self.mapper.target_m:.3f} m  "
-                f"blows {self.mapper.blow_requests}")
+        tick = self.mapper.tick(now_s)
+        if tick.state == ENGAGED:
+            line = (f"setpoint {tick.setpoint_m:.3f} m  target {self.mapper.target_m:.3f} m  "
+                    f"blows {self.mapper.blow_requests}")
+        elif tick.state == WAITING_FOR_STATE:
+            line = f"{self._waiting_for_state_text()}; key ignored, press again"
+        else:
+            line = f"waiting for a key  blows {self.mapper.blow_requests}"
         if line != self._last_line:
             self._last_line = line
             self._echo("\r" + line + "   ")
-        return setpoint
+        return tick
 
     def _quit(self) -> None:
         if self.quit_requested:
@@ -185,14 +202,19 @@ class HandleTeleopNode(Node):
     def _reports(self) -> list[DiagnosticReport]:
         r = self.report
         now_s = self._now_s()
-        if self.tick_state == "joy_timeout":
+        if self.tick_state == JOY_TIMEOUT:
             r.set(WARN, f"/joy silent for more than {self._values['joy_timeout_s']:g} s: "
                         "setpoints stopped, holding")
+        elif self.tick_state == WAITING_FOR_STATE:
+            # The operator acts but nothing moves: say why.
+            r.set(WARN, self._waiting_for_state_text())
         elif now_s - self._last_refusal_s <= REFUSAL_HOLD_S:
             r.set(WARN, f"refused input: {self.last_refusal}")
         else:
-            r.set(OK, {"engaged": "engaged", "no_deadman": "idle: deadman released",
-                       "waiting": "waiting for /joy"}.get(self.tick_state, self.tick_state))
+            r.set(OK, {ENGAGED: "engaged", NO_DEADMAN: "idle: deadman released",
+                       WAITING_FOR_JOY: "waiting for /joy",
+                       WAITING_FOR_KEY: "idle: waiting for a key"}.get(self.tick_state,
+                                                                       self.tick_state))
         setpoint = self.mapper.shaper.setpoint_m
         r.values = {"mode": self._values["mode"], "state": self.tick_state,
                     "setpoint_m": "none" if setpoint is None else f"{setpoint:.4f}",

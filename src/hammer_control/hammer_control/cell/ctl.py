@@ -6,11 +6,15 @@
 """
 from __future__ import annotations
 
+import os
 import sys
 
 from hammer_msgs_py import ContractError, Services, Topics
 from hammer_msgs_py.diagnostics import LEVEL_NAMES, level_of
 from hammer_msgs_py.runtime import parse_args, spin_until
+
+# The shell's code for a process ended by SIGPIPE: the reader closed the pipe (`| head`).
+EXIT_BROKEN_PIPE = 128 + 13
 
 COMMANDS = {
     "arm": (Services.ARM, True),
@@ -75,6 +79,21 @@ def status(node, executor, timeout_s: float) -> tuple[bool, str]:
 
 
 def main(argv=None) -> int:
+    """:func:`run`, ending quietly (no traceback) when the reader of stdout has gone."""
+    try:
+        try:
+            return run(argv)
+        finally:
+            sys.stdout.flush()  # so a closed pipe shows here, not at interpreter exit
+    except BrokenPipeError:
+        # Later writes (the interpreter's final flush) go nowhere instead of failing again.
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+        return EXIT_BROKEN_PIPE
+
+
+def run(argv=None) -> int:
     args, argv = parse_args("cellctl", __doc__.strip().splitlines()[0], argv, _add_arguments)
     import rclpy
 

@@ -2,21 +2,23 @@
 from __future__ import annotations
 
 import math
+import time
 from pathlib import Path
 
 import pytest
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Empty, Float64MultiArray
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
-from conftest import call_service, spin_until
-from hammer_msgs_py.adapters import BlowReport, HammerState, ReferenceTrajectory
+from conftest import call_service, spin_for, spin_until
+from hammer_msgs_py.adapters import BlowReport, ControllerStatus, HammerState, ReferenceTrajectory
 from hammer_msgs_py.names import Services, Topics
 from hammer_msgs_py.qos import EVENT_QOS, REFERENCE_QOS, SAMPLE_QOS
 
+from hammer_control.planner.controller_watch import ControllerWatch
 from hammer_control.planner.planner_node import PlannerNode, main
 from hammer_control.planner.trajectories import RamTrajectory, Knot
 
@@ -39,9 +41,19 @@ class Probe(Node):
                                  lambda m: self.blows.append(BlowReport.from_msg(m)), EVENT_QOS)
         self.strike = self.create_client(Trigger, Services.STRIKE)
         self.stop = self.create_client(Trigger, Services.STOP)
+        self.status_pub = self.create_publisher(Float64MultiArray, Topics.CONTROLLER_STATUS, SAMPLE_QOS)
+        self.controller_armed = True  # the controller's status, sent with every state
+        self.controller_estop = False
 
     def send_state(self, t, position, velocity):
         self.state_pub.publish(HammerState(t, position, velocity, 0.0, 0.0).to_msg())
+        self.status_pub.publish(controller_status(t, position, self.controller_armed,
+                                                  self.controller_estop).to_msg())
+
+
+def controller_status(t, position, armed, estop=False):
+    return ControllerStatus(t, position, position, 0.0, 0.0, 100.0, 200.0, -5.0, 0.0, 0.0,
+                            -5.0, 2, armed, estop)
 
 
 @pytest.fixture
@@ -59,9 +71,11 @@ def cell(ros_context, executor):
 def feed(executor, planner, probe, t, position, velocity):
     """Publish one state and spin until the planner has handled it."""
     count = planner.report.counters["states"] + planner.report.counters["states_refused"]
+    statuses = planner.report.counters["statuses"]
     probe.send_state(t, position, velocity)
     assert spin_until(executor, lambda: planner.report.counters["states"]
                       + planner.report.counters["states_refused"] > count, 5.0)
+    assert spin_until(executor, lambda: planner.report.counters["statuses"] > statuses, 5.0)
     sent = planner.report.counters["references_published"]
     spin_until(executor, lambda: len(probe.references) >= sent, 2.0)
     blows = planner.report.counters["blows"]
@@ -263,3 +277,81 @@ def test_refusals_are_counted_on_diagnostics(cell, executor):
     assert int(values["requests_refused"]) == 2 and int(values["parameters_refused"]) == 1
     assert "no state" in values["last_refusal"]
     assert status.level == bytes([1])  # WARN while a refusal is the latest news
+
+
+@pytest.mark.parametrize("armed,estop,reason", [
+    (False, False, "not armed"),
+    (False, True, "estop latched"),
+])
+def test_strike_is_refused_unless_the_controller_reports_armed(cell, executor, armed, estop, reason):
+    planner, probe = cell()
+    probe.controller_armed, probe.controller_estop = armed, estop
+    feed(executor, planner, probe, 0.004, 1.0, 0.0)
+    response = call_service(executor, probe.strike, Trigger.Request())
+    assert not response.success and reason in response.message
+    assert planner.report.counters["requests_refused"] == 1 and probe.references == []
+    # The handle's blow button is refused the same way.
+    probe.create_publisher(Empty, Topics.BLOW_REQUEST, EVENT_QOS).publish(Empty())
+    assert spin_until(executor, lambda: planner.report.counters["blow_requests"] == 1)
+    assert planner.report.counters["requests_refused"] == 2 and not planner.running
+    # Armed again: the same request starts.
+    probe.controller_armed, probe.controller_estop = True, False
+    feed(executor, planner, probe, 0.008, 1.0, 0.0)
+    assert call_service(executor, probe.strike, Trigger.Request()).success
+
+
+def test_strike_is_refused_when_the_controller_status_is_stale(cell, executor):
+    planner, probe = cell(controller_status_timeout_s=0.05)
+    feed(executor, planner, probe, 0.004, 1.0, 0.0)
+    # States go on, the controller's status stops (a dead controller).  A lag counts once it
+    # has lasted the timeout on the planner's own clock (not a stall of the planner's).
+    k = 1
+    deadline = time.monotonic() + 10.0
+    while "not answering" not in (planner.controller.not_ready_reason() or "") and time.monotonic() < deadline:
+        k += 1
+        probe.state_pub.publish(HammerState(0.004 * k, 1.0, 0.0, 0.0, 0.0).to_msg())
+        spin_for(executor, 0.01)
+    assert 0.004 * k > 0.05
+    response = call_service(executor, probe.strike, Trigger.Request())
+    assert not response.success and "not answering" in response.message
+
+
+def test_a_lag_the_planner_caused_itself_is_not_a_dead_controller():
+    """After the planner was busy, queued states may come before the statuses beside them."""
+    watch = ControllerWatch(timeout_s=0.1)
+    watch.observe(1.0, True, False)
+    watch.on_state(1.3, planner_time_s=50.0)  # the planner took the newest state first
+    assert watch.not_ready_reason() is None
+    watch.observe(1.296, True, False)
+    watch.on_state(1.304, planner_time_s=50.001)
+    assert watch.not_ready_reason() is None
+    # A controller that stays silent is one.
+    watch.on_state(1.5, planner_time_s=50.05)
+    watch.on_state(1.6, planner_time_s=50.16)
+    assert "not answering" in watch.not_ready_reason()
+
+
+def test_program_ends_with_the_reason_when_the_controller_disarms(cell, executor):
+    planner, probe = cell()
+    feed(executor, planner, probe, 0.004, 1.0, 0.0)
+    assert call_service(executor, probe.strike, Trigger.Request()).success
+    feed(executor, planner, probe, 0.008, 1.0, 0.0)
+    assert planner.running
+    probe.controller_armed, probe.controller_estop = False, True
+    feed(executor, planner, probe, 0.012, 1.0, 0.0)
+    feed(executor, planner, probe, 0.016, 1.0, 0.0)
+    assert not planner.running
+    assert "aborted" in planner.last_outcome and "estop" in planner.last_outcome
+    report = planner._reports()[0]
+    assert report.counters["programs_aborted"] == 1 and "estop" in report.values["last_refusal"]
+
+
+def test_references_from_a_measurement_above_the_top_stop_stay_in_the_contract(cell, executor):
+    """The measured height at the top stop lies above 1.0 m by the noise; the reference may not."""
+    planner, probe = cell()
+    feed(executor, planner, probe, 0.004, 1.0 + 1.2e-4, 0.0)
+    response = call_service(executor, probe.strike, Trigger.Request())
+    assert response.success, response.message
+    assert spin_until(executor, lambda: len(probe.references) == 1)
+    assert planner.report.counters["publish_errors"] == 0
+    assert probe.references[0].positions_m[0] == 1.0

@@ -63,6 +63,9 @@ PLANNER_PARAMS = register(Nodes.PLANNER, (
     ParamSpec("tracking_full_m", 0.40,
               "blow-rate check: lift and return travel from which the loop needs tracking_allowance_s", "m",
               min=0.001, max=3.0),
+    ParamSpec("controller_status_timeout_s", 0.1,
+              "a program starts and runs only while the controller's status says armed and lags "
+              "the newest state by at most this (sample clock)", "s", min=0.004, max=5.0),
     ParamSpec("diagnostics_period_s", 1.0, "period of the /diagnostics report", "s",
               min=0.05, max=60.0, read_only=True),
 ))

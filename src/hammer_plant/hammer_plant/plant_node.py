@@ -108,6 +108,14 @@ class PlantSimNode(Node):
             self._publish_sample()
             self.create_timer(self.period_s, self._on_realtime_tick, clock=wall)
         self._publish_diagnostics = attach_diagnostics(self, self._reports, v["diagnostics_period_s"])
+        self.get_logger().info(self._start_up_line(v))
+
+    def _start_up_line(self, v: dict) -> str:
+        workpiece = v["initial_workpiece_height_m"]
+        billet = (f"a {workpiece * 1e3:.0f} mm billet on the anvil" if workpiece > 0.0
+                  else "no workpiece on the anvil")
+        return (f"{self.mode} at {v['sample_rate_hz']:g} Hz: ram at {v['initial_ram_height_m']:.3f} m, "
+                f"{billet} (initial_workpiece_height_m:=0.0 for none)")
 
     # ------------------------------------------------------------ parameters
     @staticmethod

@@ -20,6 +20,7 @@ the paper leaves open, see docs/PLANNER.md).  No rclpy here.
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, fields, replace
 
@@ -102,6 +103,10 @@ def _hydraulic_force_n(p: EnergyModelParams, velocity_mps: float, opening_m: flo
     return p.mechanical_efficiency * (upper_pa * p.piston_area_m2 - supply_pa * p.annulus_area_m2)
 
 
+# A pure function of hashable arguments, called with the same ones again and again (the
+# machine's energy limits for each blow, the first bisection steps of each inversion): a
+# cache takes a blow's planning from tens of milliseconds to a few.
+@functools.lru_cache(maxsize=8192)
 def predict_blow(params: EnergyModelParams, lift_height_m: float, workpiece_height_m: float,
                  opening_fraction: float = 1.0, supply_pressure_pa: float | None = None) -> BlowPrediction:
     """Integrate the downstroke from rest at ``lift_height_m`` to contact (RK4, fixed step)."""

@@ -11,6 +11,7 @@ refused with its reason (parameter result or service response) and counted on
 from __future__ import annotations
 
 import sys
+import time
 from typing import Any
 
 from rclpy.node import Node
@@ -19,7 +20,7 @@ from std_msgs.msg import Empty, Float64MultiArray
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
-from hammer_msgs_py.adapters import BlowReport, HammerState, ReferenceTrajectory
+from hammer_msgs_py.adapters import BlowReport, ControllerStatus, HammerState, ReferenceTrajectory
 from hammer_msgs_py.diagnostics import OK, WARN, DiagnosticReport
 from hammer_msgs_py.errors import ContractError
 from hammer_msgs_py.names import Nodes, Services, Topics
@@ -29,6 +30,7 @@ from hammer_msgs_py.qos import EVENT_QOS, REFERENCE_QOS, SAMPLE_QOS
 from hammer_msgs_py.runtime import attach_diagnostics, run_node
 
 from .calibration import load_calibration
+from .controller_watch import ControllerWatch
 from .energy_model import EnergyModelParams
 from .errors import RequestRefused
 from .learning import EnergyLearner, LiftOffsetLearner
@@ -37,7 +39,7 @@ from .settings import build_program, check_request, planner_config
 
 _COUNTERS = ("states", "states_refused", "strikes_accepted", "requests_refused", "blows",
              "references_published", "missed_blows", "strike_delays", "late_strikes", "stops",
-             "publish_errors", "blow_requests")
+             "publish_errors", "blow_requests", "statuses", "statuses_refused", "programs_aborted")
 
 
 class PlannerNode(Node):
@@ -62,10 +64,13 @@ class PlannerNode(Node):
         self.program: BlowProgram | None = None
         self.last_sample: StateSample | None = None
         self.last_blow: BlowReport | None = None
+        self.controller = ControllerWatch(float(self.values["controller_status_timeout_s"]))
 
         self._reference_pub = self.create_publisher(JointTrajectory, Topics.REFERENCE, REFERENCE_QOS)
         self._blow_pub = self.create_publisher(Float64MultiArray, Topics.BLOWS, EVENT_QOS)
         self.create_subscription(JointState, Topics.STATE, self._on_state, SAMPLE_QOS, raw=True)
+        self.create_subscription(Float64MultiArray, Topics.CONTROLLER_STATUS, self._on_controller_status,
+                                 SAMPLE_QOS, raw=True)
         self.create_subscription(Empty, Topics.BLOW_REQUEST, self._on_blow_request, EVENT_QOS)
         self.create_service(Trigger, Services.STRIKE, self._on_strike)
         self.create_service(Trigger, Services.STOP, self._on_stop)
@@ -94,6 +99,7 @@ class PlannerNode(Node):
         r.values["program"] = self.values["program"]
         r.values["last_refusal"] = self.last_refusal
         r.values["last_outcome"] = self.last_outcome
+        r.values["controller"] = self.controller.not_ready_reason() or "armed"
         r.values["energy_ratio"] = f"{self.energy_learner.ratio:.4f}"
         r.values["lift_offset_m"] = f"{self.lift_learner.offset_m:.4f}"
         if self.last_blow is not None:
@@ -114,6 +120,7 @@ class PlannerNode(Node):
         self.config = config
         self.energy_learner.gain = config.energy_learning_gain
         self.lift_learner.gain = config.lift_offset_gain
+        self.controller.timeout_s = float(merged["controller_status_timeout_s"])
         return None
 
     # ------------------------------------------------------------------ state
@@ -126,8 +133,24 @@ class PlannerNode(Node):
         self.report.count("states")
         sample = StateSample(state.sample_time_s, state.ram_position_m, state.ram_velocity_mps)
         self.last_sample = sample
-        if self.program is not None:
-            self._handle(self.program.update(sample))
+        self.controller.on_state(sample.time_s, time.monotonic())
+        if self.program is None:
+            return
+        reason = self.controller.not_ready_reason()
+        if reason is not None:
+            self._refuse("programs_aborted", f"program aborted: {reason}")
+            self._handle(self.program.abort(reason))
+            return
+        self._handle(self.program.update(sample))
+
+    def _on_controller_status(self, raw: bytes) -> None:
+        try:
+            status = ControllerStatus.from_bytes(raw)
+        except ContractError as err:
+            self._refuse("statuses_refused", f"controller status refused: {err}")
+            return
+        self.report.count("statuses")
+        self.controller.observe(status.sample_time_s, status.armed, status.estop_latched)
 
     def _handle(self, event: ProgramEvent) -> None:
         if event.trajectory is not None:
@@ -167,6 +190,9 @@ class PlannerNode(Node):
             return False, self._refuse("requests_refused", "refused: a program is running; stop it first")
         if self.last_sample is None:
             return False, self._refuse("requests_refused", "refused: no state received yet")
+        reason = self.controller.not_ready_reason()
+        if reason is not None:
+            return False, self._refuse("requests_refused", f"refused: {reason}")
         try:
             event = program.start(self.last_sample)
         except RequestRefused as refusal:

@@ -18,6 +18,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, replace
 
+from hammer_msgs_py.names import RAM_HEIGHT_MAX_M, RAM_HEIGHT_MIN_M
+
 from .blow_detector import BlowDetector, DetectedBlow, DetectorSettings
 from .energy_model import (EnergyModelParams, StrikeLimits, StrikeSetpoint, invert_energy,
                            max_energy_j, min_energy_j)
@@ -50,6 +52,14 @@ class StateSample:
     time_s: float
     ram_position_m: float
     ram_velocity_mps: float
+
+    @property
+    def reference_position_m(self) -> float:
+        """The measured position as a reference may carry it: within the contract's range.
+
+        At the top stop the measurement lies above 1.0 m by the sensor noise; a reference
+        starting there would be refused."""
+        return min(max(self.ram_position_m, RAM_HEIGHT_MIN_M), RAM_HEIGHT_MAX_M)
 
 
 @dataclass(frozen=True)
@@ -435,7 +445,15 @@ class BlowProgram:
                                      self.workpiece_height_m, setpoint.prediction.fall_time_s,
                                      self.config.cycle, setpoint.lift_height_m)
             self._period_s = check_blow_rate(rate, busy)
-        return self._start_cycle(sample.time_s, position)
+        return self._start_cycle(sample.time_s, sample.reference_position_m)
+
+    def abort(self, reason: str) -> ProgramEvent:
+        """End now, without a trajectory: the controller no longer takes one (disarmed,
+        estop, silent) and its own safe state returns the ram."""
+        self.phase = "done"
+        self._next = None
+        self.message = f"aborted: {reason}"
+        return ProgramEvent(finished=True, message=self.message)
 
     def stop(self, sample: StateSample) -> ProgramEvent:
         """End after a safe return: a strike under way lands first, then the ram goes up."""
@@ -447,7 +465,7 @@ class BlowProgram:
 
     def _return_to_rest(self, sample: StateSample, message: str) -> ProgramEvent:
         self.message = message
-        trajectory = return_trajectory(sample.ram_position_m, self._rest_height_m, self.config.cycle)
+        trajectory = return_trajectory(sample.reference_position_m, self._rest_height_m, self.config.cycle)
         self.phase = "returning"
         self._next = None
         self._phase_end_s = sample.time_s + trajectory.duration_s + RETURN_SETTLE_S
@@ -544,7 +562,7 @@ class BlowProgram:
         setpoint = self._setpoint
         pred = setpoint.prediction
         strike_now = replace(self.config.cycle, settle_s=SETTLE_CHECK_LEAD_S)
-        here = sample.ram_position_m
+        here = sample.reference_position_m
         cycle = blow_cycle(here, here, self.workpiece_height_m,
                            setpoint.opening_fraction, pred.impact_velocity_mps, pred.fall_time_s,
                            strike_now)
@@ -583,7 +601,7 @@ class BlowProgram:
         else:
             target = self._command_lift_m(self._next[1])
         target = max(target, after + MIN_CLEARANCE_M)
-        trajectory = return_trajectory(sample.ram_position_m, target, self.config.cycle)
+        trajectory = return_trajectory(sample.reference_position_m, target, self.config.cycle)
         self.phase = "returning"
         self._reference_end_m = target
         self._phase_end_s = sample.time_s + trajectory.duration_s + (RETURN_SETTLE_S if self._next is None else 0.0)

@@ -1,0 +1,60 @@
+"""Is the controller ready to carry out a blow program?  (no rclpy)
+
+The planner starts a program only when the controller's last status says it is armed and
+the controller is answering, and ends a running one as soon as either stops being true.
+
+"Answering" compares the sample times of the newest status and the newest state: both
+come from the same stamps (the sensor driver's, from the plant's A/D frames), so the lag
+means the same in lockstep and on the wall clock.  A lag beyond ``timeout_s`` counts only
+once it has lasted ``timeout_s`` of the planner's own (monotonic) time: after the planner
+itself was busy, states may be taken from their queue before the statuses that arrived
+beside them, and that momentary lag is the planner's, not the controller's.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass
+class ControllerWatch:
+    timeout_s: float = 0.1
+    status_time_s: float | None = None  # sample time of the newest controller status
+    armed: bool = False
+    estop_latched: bool = False
+    lag_s: float = 0.0  # newest state's sample time minus the newest status's
+    _lagging_since_s: float | None = None  # planner time the lag first exceeded the timeout
+    _lagging_for_s: float = 0.0
+
+    def observe(self, sample_time_s: float, armed: bool, estop_latched: bool) -> None:
+        """One controller status sample; an older one than the newest seen is ignored."""
+        if self.status_time_s is not None and sample_time_s < self.status_time_s:
+            return
+        self.status_time_s = sample_time_s
+        self.armed = bool(armed)
+        self.estop_latched = bool(estop_latched)
+
+    def on_state(self, state_time_s: float, planner_time_s: float) -> None:
+        """The newest state's sample time, and the planner's monotonic time on taking it."""
+        if self.status_time_s is None:
+            return
+        self.lag_s = state_time_s - self.status_time_s
+        if self.lag_s <= self.timeout_s:
+            self._lagging_since_s = None
+            self._lagging_for_s = 0.0
+            return
+        if self._lagging_since_s is None:
+            self._lagging_since_s = planner_time_s
+        self._lagging_for_s = planner_time_s - self._lagging_since_s
+
+    def not_ready_reason(self) -> str | None:
+        """Why a program may not run now (None: it may)."""
+        if self.status_time_s is None:
+            return "no controller status received (is the controller running?)"
+        if self._lagging_since_s is not None and self._lagging_for_s >= self.timeout_s:
+            return (f"controller status {self.lag_s:.3f} s behind the state (timeout "
+                    f"{self.timeout_s:.3f} s): controller not answering")
+        if self.estop_latched:
+            return "controller estop latched (reset, then arm)"
+        if not self.armed:
+            return "controller not armed (arm it first)"
+        return None

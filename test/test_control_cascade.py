@@ -5,7 +5,10 @@ from dataclasses import fields
 import pytest
 
 from hammer_control.controllers import MODES, CascadeController, ControllerConfig
+from hammer_msgs_py.names import ReferenceWindow
 from hammer_msgs_py.params_controller import CONTROLLER_PARAMS, NODE_ONLY
+
+TRACKING, FORGING = ReferenceWindow.TRACKING, ReferenceWindow.FORGING
 
 
 def make(**kw):
@@ -93,7 +96,9 @@ def test_base_gain_change_is_bumpless():
 @pytest.mark.parametrize("change", [dict(mode="manual"), dict(kp=math.nan), dict(kp=1e9),
                                     dict(dt_s=0.0), dict(valve_limit_ma=40.0),
                                     dict(servo_setpoint_limit_m=0.05), dict(scale_kp=-1.0),
-                                    dict(kp=True)])
+                                    dict(kp=True), dict(forging_servo_setpoint_limit_m=0.031),
+                                    dict(forging_servo_setpoint_limit_m=0.005),
+                                    dict(servo_setpoint_limit_m=0.029)])
 def test_bad_configuration_refused_and_nothing_changes(change):
     c = make()
     before = c.config
@@ -113,3 +118,63 @@ def test_parameter_contract_matches_the_core_config():
             lo, hi = ControllerConfig.RANGES[name]
             assert (specs[name].min, specs[name].max) == (lo, hi), name
     assert tuple(specs["mode"].choices) == MODES
+
+
+@pytest.mark.parametrize("mode", ["pid", "fuzzy_pid"])
+def test_forging_window_opens_the_whole_strike_edge_and_tracking_clamps(mode):
+    # Ram 0.8 m above the reference: the law saturates; the window sets where.
+    c = make(mode=mode)
+    for _ in range(5):
+        c.step(0.15, 0.0, 0.95, 0.0)
+    assert c.out.servo_setpoint_m == 0.0075 and c.window == TRACKING
+    for _ in range(5):
+        c.step(0.15, 0.0, 0.95, 0.0, window=FORGING)
+    assert c.out.servo_setpoint_m == 0.028 and c.window == FORGING
+    assert (c.pid.out_min, c.pid.out_max) == (-28.0, 28.0)   # anti-windup follows, mm
+    # Back to tracking: clamped again at once, the integral too.
+    c.step(0.15, 0.0, 0.95, 0.0, window=TRACKING)
+    assert c.out.servo_setpoint_m == 0.0075
+    assert abs(c.pid.integral) <= 7.5
+
+
+def test_leaving_the_forging_window_does_not_leave_a_wound_up_integral():
+    # Ram 50 mm above the reference: kp alone asks 5 mm, so the integral grows until the
+    # output meets the forging limit (the anti-windup stops it there, not at 7.5 mm).
+    c = make(mode="pid", kd=0.0)
+    for _ in range(2000):
+        c.step(0.30, 0.0, 0.35, 0.0, window=FORGING)
+    assert c.out.servo_setpoint_m == 0.028
+    assert c.pid.integral < -15.0                 # mm: far beyond the tracking window
+    c.step(0.30, 0.0, 0.35, 0.0)                  # a tracking trajectory takes over
+    assert c.out.servo_setpoint_m == 0.0075 and c.pid.integral >= -7.5
+    # The error reverses (ram 20 mm below): the spool leaves the strike side within
+    # 1.5 s; an integral left at its forging value (-23 mm) would hold it there 5.3 s.
+    samples = 0
+    while c.step(0.30, 0.0, 0.28, 0.0) >= 0.0 and c.out.servo_setpoint_m > 0.0:
+        samples += 1
+        assert samples < 375
+
+
+def test_tc_plans_faster_in_the_forging_window():
+    fast, slow = make(mode="tc"), make(mode="tc")
+    for _ in range(3):
+        fast.step(0.15, -5.0, 0.95, 0.0, window=FORGING)
+        slow.step(0.15, -5.0, 0.95, 0.0)
+    assert slow.out.servo_setpoint_m == pytest.approx(0.0075)   # lever at the tracking limit
+    # the lever reaches 1.63 m/s of the map within the 28 mm window, 0.37 m/s within 7.5 mm
+    assert fast.out.servo_setpoint_m == pytest.approx(0.028)
+
+
+def test_default_window_is_bit_for_bit_the_tracking_one():
+    a, b = make(), make()
+    for k in range(200):
+        ref = 0.3 + 0.06 * math.sin(0.02 * k)
+        assert a.step(ref, 0.0, 0.31, 0.001) == b.step(ref, 0.0, 0.31, 0.001, window=TRACKING)
+
+
+def test_unknown_window_refused():
+    c = make()
+    with pytest.raises(ValueError, match="window"):
+        c.step(0.3, 0.0, 0.3, 0.0, window="strike")
+    with pytest.raises(ValueError, match="window"):
+        c.servo_limit_m("strike")

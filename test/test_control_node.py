@@ -13,7 +13,7 @@ from conftest import call_service, spin_until
 from diagnostic_msgs.msg import DiagnosticArray
 from hammer_msgs_py.adapters import ControllerStatus, HammerState
 from hammer_msgs_py.diagnostics import status_counters
-from hammer_msgs_py.names import SAFE_VALVE_CURRENT_MA, Services, Topics
+from hammer_msgs_py.names import SAFE_VALVE_CURRENT_MA, ReferenceWindow, Services, Topics
 from hammer_msgs_py.qos import CLOCK_QOS, DIAGNOSTICS_QOS, REFERENCE_QOS, SAMPLE_QOS
 from hammer_msgs_py.timeconv import s_to_stamp
 from hammer_control.controller_node import ControllerNode
@@ -95,9 +95,10 @@ def h(ros_context, executor):
     return Harness(ros_context, executor)
 
 
-def ref_msg(points, start_s=0.0, joint="ram"):
+def ref_msg(points, start_s=0.0, joint="ram", frame_id=""):
     msg = JointTrajectory()
     msg.joint_names = [joint]
+    msg.header.frame_id = frame_id
     s_to_stamp(start_s, msg.header.stamp)
     for t, p in points:
         pt = JointTrajectoryPoint(positions=[p])
@@ -306,3 +307,45 @@ def test_params_file_loads_and_bad_file_value_refuses_to_start(tmp_path):
             ControllerNode(context=context)
     finally:
         rclpy.try_shutdown(context=context)
+
+
+def test_forging_window_from_the_frame_id_then_tracking_again(h):
+    h.send_state(ram_m=0.95)
+    assert h.arm().success
+    h.ctrl.publish_diagnostics()
+    assert spin_until(h.ex, lambda: any(status_counters(d).get("window") == "tracking"
+                                        for d in h.diags), 5.0)
+    # A reference far below the ram: tracking clamps the spool setpoint at 7.5 mm ...
+    h.send_reference(ref_msg([(0.004, 0.15)]))
+    for _ in range(5):
+        h.send_state(ram_m=0.95)
+    assert h.statuses[-1].servo_reference_m == pytest.approx(0.0075)
+    # ... the same move as a blow ("forging" in header.frame_id) opens the whole window.
+    h.send_reference(ref_msg([(0.004, 0.15)], frame_id=ReferenceWindow.FORGING))
+    assert h.ctrl.report.counters["references_accepted_forging"] == 1
+    for _ in range(5):
+        h.send_state(ram_m=0.95)
+    assert h.statuses[-1].servo_reference_m == pytest.approx(0.028)
+    h.diags.clear()
+    h.ctrl.publish_diagnostics()
+    assert spin_until(h.ex, lambda: any(status_counters(d).get("window") == "forging"
+                                        and status_counters(d).get("servo_limit_m") == "0.0280"
+                                        for d in h.diags), 5.0)
+    # The return (a plain trajectory) is tracking again from its start.
+    h.send_reference(ref_msg([(0.5, 0.9)]))
+    h.send_state(ram_m=0.95)
+    assert abs(h.statuses[-1].servo_reference_m) <= 0.0075
+    assert h.ctrl.core.window == ReferenceWindow.TRACKING
+    # The forging limit is a live parameter, never below the tracking one.
+    assert h.set_param("forging_servo_setpoint_limit_m", 0.02).successful
+    res = h.set_param("forging_servo_setpoint_limit_m", 0.005)     # below the tracking one
+    assert not res.successful and "servo_setpoint_limit_m" in res.reason
+
+
+def test_reference_with_another_frame_id_refused_and_counted(h):
+    h.send_state(ram_m=0.6)
+    assert h.arm().success
+    h.send_reference(ref_msg([(1.0, 0.3)], frame_id="strike"))
+    assert h.ctrl.report.counters["references_refused"] == 1
+    assert "frame_id" in h.ctrl.last_refusal and "forging" in h.ctrl.last_refusal
+    assert h.send_state(ram_m=0.6) == pytest.approx(0.0, abs=1e-9)   # still holding here

@@ -101,3 +101,29 @@ def test_bad_start_and_empty_without_position_refused():
     with pytest.raises(TrajectoryError):
         g.sample(0.0)
     assert not g.active
+
+
+def test_window_holds_per_segment_and_hold_is_tracking():
+    from hammer_msgs_py.names import ReferenceWindow as W
+
+    g = ReferenceGenerator()
+    g.hold(0.9, 0.0)                                          # arming: tracking
+    assert g.window_at(0.0) == W.TRACKING
+    g.set_trajectory(1.0, [P(0.2, 0.15)], now_s=0.5, window=W.FORGING)   # a blow from t = 1
+    assert g.window_at(0.9) == W.TRACKING                     # the old segment still runs
+    assert g.window_at(1.0) == W.FORGING and g.window_at(5.0) == W.FORGING
+    g.set_trajectory(2.0, [P(0.5, 0.6)], now_s=1.5)           # the return: tracking again
+    assert g.window_at(1.9) == W.FORGING
+    assert g.window_at(2.0) == W.TRACKING
+    g.advance(2.5)
+    assert g.window_at(2.5) == W.TRACKING
+    g.set_trajectory(0.0, [P(0.2, 0.15)], now_s=3.0, window=W.FORGING)
+    g.set_trajectory(0.0, [], now_s=3.1, measured_m=0.4)      # empty = hold here: tracking
+    assert g.window_at(3.1) == W.TRACKING
+
+
+def test_window_not_in_the_contract_refused_and_state_unchanged():
+    g = gen_with([P(1.0, 0.5)])
+    with pytest.raises(TrajectoryError, match="window"):
+        g.set_trajectory(0.0, [P(1.0, 0.2)], now_s=0.0, window="strike")
+    assert g.sample(5.0)[0] == pytest.approx(0.5) and g.window_at(5.0) == ""

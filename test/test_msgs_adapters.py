@@ -197,6 +197,30 @@ def test_reference_refusals(kwargs, fragment):
     assert fragment in err.value.field
 
 
+def test_reference_window_round_trip_in_the_frame_id():
+    from hammer_msgs_py.names import ReferenceWindow
+
+    assert TRAJ.window == ReferenceWindow.TRACKING and TRAJ.to_msg().header.frame_id == ""
+    blow = dataclasses.replace(TRAJ, window=ReferenceWindow.FORGING)
+    msg = blow.to_msg()
+    assert msg.header.frame_id == "forging"
+    assert ReferenceTrajectory.from_msg(msg) == blow
+
+
+@pytest.mark.parametrize("frame_id", ["Forging", "strike", "map", " forging", "forging "])
+@pytest.mark.parametrize("path", ["from_msg", "to_msg"])
+def test_reference_window_other_than_the_two_refused(frame_id, path):
+    with pytest.raises(ContractError) as err:
+        if path == "from_msg":
+            msg = _traj_msg()
+            msg.header.frame_id = frame_id
+            ReferenceTrajectory.from_msg(msg)
+        else:
+            dataclasses.replace(TRAJ, window=frame_id).to_msg()
+    assert err.value.field == "ReferenceTrajectory.header.frame_id"
+    assert "'forging'" in err.value.reason and "''" in err.value.reason
+
+
 def test_joy_round_trip_and_refusals():
     joy = JoyInput(1.0, (0.5, -1.0), (0, 1))
     assert JoyInput.from_msg(joy.to_msg()) == joy

@@ -5,7 +5,9 @@ per state message (lockstep depends on it) and the labelled controller status.
 Services arm (SetBool), estop (Trigger, latched) and reset (Trigger). A timer at the
 sample period on the node clock (sim time in simulation) runs the state watchdog.
 The control law lives in controllers.py, the reference in reference.py, the safety
-logic in safety.py; this module only wires them to ROS.
+logic in safety.py, the safe states' valve command in safe_valve.py; this module only
+wires them to ROS. A reference's header.frame_id picks its valve window
+(ReferenceWindow: tracking or forging).
 """
 from __future__ import annotations
 
@@ -22,8 +24,8 @@ from hammer_msgs_py.adapters import (ControllerStatus, HammerState, ReferenceTra
                                      SERVO_POSITION_RANGE_M, RAM_POSITION_RANGE_M)
 from hammer_msgs_py.diagnostics import ERROR, OK, WARN, DiagnosticReport
 from hammer_msgs_py.errors import ContractError
-from hammer_msgs_py.names import (CONTROLLER_MODES, SAFE_VALVE_CURRENT_MA, Nodes, Services,
-                                  Topics)
+from hammer_msgs_py.names import (CONTROLLER_MODES, SAFE_VALVE_CURRENT_MA, Nodes,
+                                  ReferenceWindow, Services, Topics)
 from hammer_msgs_py.parameters import declare
 from hammer_msgs_py.params_controller import CONTROLLER_PARAMS
 from hammer_msgs_py.qos import REFERENCE_QOS, SAMPLE_QOS
@@ -31,12 +33,16 @@ from hammer_msgs_py.runtime import attach_diagnostics, run_node, sample_now_s
 
 from .controllers import CascadeController, ControllerConfig
 from .reference import ReferenceGenerator, TrajectoryError, TrajectoryPoint
+from .safe_valve import SafeValveConfig, WatchdogReverse, reverse_current_ma, safe_valve_current_ma
 from .safety import ARMED, ESTOP, STALE, SafetyStateMachine
 
 _CONFIG_FIELDS = tuple(f.name for f in fields(ControllerConfig))
+_SAFE_VALVE_PARAMS = ("valve_limit_ma", "strike_edge_closed_below_m", "pilot_reverse_speed_mps")
 _COUNTERS = ("states", "states_refused", "commands", "references_accepted",
-             "references_refused", "references_refused_not_armed", "parameters_refused",
-             "watchdog_trips", "estops", "arm_refused", "control_errors")
+             "references_accepted_forging", "references_refused",
+             "references_refused_not_armed", "parameters_refused", "watchdog_trips", "estops",
+             "arm_refused", "control_errors", "safe_reverse_commands")
+_WINDOW_NAMES = {ReferenceWindow.TRACKING: "tracking", ReferenceWindow.FORGING: "forging"}
 
 
 def _clamp(value, bounds):
@@ -58,6 +64,9 @@ class ControllerNode(Node):
         except ValueError as err:
             raise ContractError("controller", str(config), str(err)) from None
         self.safety = SafetyStateMachine(values["state_timeout_s"])
+        self._safe_values = {k: values[k] for k in _SAFE_VALVE_PARAMS}
+        self.safe_valve = self._safe_valve_config(self._safe_values)
+        self.watchdog_reverse = WatchdogReverse()
         self.reference = ReferenceGenerator()
         self.last_state = None
         self.last_command_ma = SAFE_VALVE_CURRENT_MA
@@ -81,6 +90,23 @@ class ControllerNode(Node):
     def _now_s(self, stamp_s=None):
         return sample_now_s(self.get_clock(), stamp_s)
 
+    @staticmethod
+    def _safe_valve_config(values):
+        try:
+            return SafeValveConfig(values["valve_limit_ma"], SAFE_VALVE_CURRENT_MA,
+                                   values["strike_edge_closed_below_m"],
+                                   values["pilot_reverse_speed_mps"]).validate()
+        except ValueError as err:
+            raise ContractError("safe valve", str(values), str(err)) from None
+
+    def _safe_command_ma(self, servo_position_m):
+        """The safe states' command (safe_valve.py): full reverse while the strike edge may
+        be open, else the safe current."""
+        current = safe_valve_current_ma(servo_position_m, self.safe_valve)
+        if current == reverse_current_ma(self.safe_valve):
+            self.report.count("safe_reverse_commands")
+        return current
+
     def _refuse(self, counter, reason):
         self.report.count(counter)
         self.last_refusal = reason
@@ -99,19 +125,36 @@ class ControllerNode(Node):
         r.set(level, message)
         r.values["safety"] = mode
         r.values["mode"] = self.core.mode
+        # The valve window of the last control step; none in a safe state.
+        if mode == ARMED:
+            r.values["window"] = _WINDOW_NAMES[self.core.window]
+            r.values["servo_limit_m"] = f"{self.core.servo_limit_m(self.core.window):.4f}"
+        else:
+            r.values["window"] = "none"
+            r.values["servo_limit_m"] = "none"
         r.values["last_refusal"] = self.last_refusal
         return [r]
 
     # ------------------------------------------------------------------ parameters
     def _on_parameters(self, accepted):
         changes = {k: v for k, v in accepted.items() if k in _CONFIG_FIELDS}
-        if "state_timeout_s" in accepted:
-            self.safety.state_timeout_s = float(accepted["state_timeout_s"])
+        safe = {k: v for k, v in accepted.items() if k in _SAFE_VALVE_PARAMS}
+        safe_config = None
+        if safe:
+            try:
+                safe_config = self._safe_valve_config(dict(self._safe_values, **safe))
+            except ContractError as err:
+                return str(err)
         if changes:
             try:
                 self.core.reconfigure(**changes)
             except ValueError as err:
                 return str(err)
+        if safe_config is not None:       # only once everything else was accepted
+            self._safe_values.update(safe)
+            self.safe_valve = safe_config
+        if "state_timeout_s" in accepted:
+            self.safety.state_timeout_s = float(accepted["state_timeout_s"])
         return None
 
     # ------------------------------------------------------------------ the sample
@@ -119,27 +162,35 @@ class ControllerNode(Node):
         try:
             state = HammerState.from_bytes(raw)
         except ContractError as err:
-            # Answer anyway (lockstep waits for one command per state), with the safe
-            # current: a sample we cannot trust must not drive the valve.
+            # Answer anyway (lockstep waits for one command per state): a sample we cannot
+            # trust must not drive the valve. Armed, the safe current (the law resumes at
+            # the next good sample); in a safe state, the safe rule on the last trusted
+            # servo position, so a bad sample does not interrupt closing the strike edge.
             self._refuse("states_refused", f"state refused: {err}")
-            self._publish(SAFE_VALVE_CURRENT_MA, None)
+            if self.safety.armed or self.last_state is None:
+                current = SAFE_VALVE_CURRENT_MA
+            else:
+                current = self._safe_command_ma(self.last_state.servo_position_m)
+            self._publish(current, None)
             return
         now = self._now_s(state.sample_time_s)
         self.report.count("states")
         self.safety.on_state(now)
+        self.watchdog_reverse.cancel()      # fresh servo position: the rule below decides
         self.last_state = state
-        current = SAFE_VALVE_CURRENT_MA
         if self.safety.armed:
             t = state.sample_time_s
             try:
                 ref_m, ref_vel = self.reference.sample(t)
                 current = self.core.step(ref_m, ref_vel, state.ram_position_m,
-                                         state.servo_position_m)
+                                         state.servo_position_m, self.reference.window_at(t))
                 self.reference.advance(t)
             except (TrajectoryError, ValueError) as err:   # never expected; fail safe
                 self.safety.arm(False, now)
                 self._refuse("control_errors", f"control step failed, disarmed: {err}")
-                current = SAFE_VALVE_CURRENT_MA
+                current = self._safe_command_ma(state.servo_position_m)
+        else:
+            current = self._safe_command_ma(state.servo_position_m)
         self._publish(current, state)
 
     def _publish(self, current_ma, state):
@@ -172,13 +223,30 @@ class ControllerNode(Node):
         self._status_pub.publish(ControllerStatus.pack_unchecked(values))
 
     def _on_watchdog_timer(self):
-        if self.safety.check(self._now_s()):
+        now = self._now_s()
+        if self.safety.check(now):
             self._refuse("watchdog_trips", self.safety.reason)
             self.reference.clear()
-            # No state is arriving, so no state callback will answer: command the safe
-            # state now, once (within one sample of the trip).
-            self._publish(SAFE_VALVE_CURRENT_MA, None)
+            # No state is arriving, so no state callback will answer and there is no fresh
+            # servo position: from the trip (within one sample) full reverse for as long as
+            # the last known pilot position needs to close at full-current speed, then the
+            # safe current once (safe_valve.WatchdogReverse). Commands without a state are
+            # sent only while states are missing, so lockstep never sees an extra one.
+            last = self.last_state
+            current = self.watchdog_reverse.start(
+                now, last.servo_position_m, last.servo_velocity_mps,
+                now - self.safety.last_state_time_s, self.safe_valve)
+            self._publish_blind(current)
             self.publish_diagnostics()
+        elif self.watchdog_reverse.active:
+            current = self.watchdog_reverse.command(now)
+            if current is not None:
+                self._publish_blind(current)
+
+    def _publish_blind(self, current_ma):
+        if current_ma == reverse_current_ma(self.safe_valve):
+            self.report.count("safe_reverse_commands")
+        self._publish(current_ma, None)
 
     # ------------------------------------------------------------------ reference
     def _on_reference(self, msg):
@@ -197,11 +265,14 @@ class ControllerNode(Node):
         now = self.last_state.sample_time_s
         try:
             self.reference.set_trajectory(traj.start_time_s, points, now_s=now,
-                                          measured_m=self.last_state.ram_position_m)
+                                          measured_m=self.last_state.ram_position_m,
+                                          window=traj.window)
         except TrajectoryError as err:
             self._refuse("references_refused", f"reference refused: {err}")
             return
         self.report.count("references_accepted")
+        if traj.window == ReferenceWindow.FORGING:
+            self.report.count("references_accepted_forging")
 
     # ------------------------------------------------------------------ services
     def _hold_here(self):

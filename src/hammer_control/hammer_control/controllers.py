@@ -20,10 +20,18 @@ the outer law's output is negated on its way to the servo setpoint.
   kp = 100 means 0.1 m of spool per m of ram error.
 - fuzzy-PID: the same PID whose gains are k = k' + delta_k every sample (Eq. 14),
   delta_k from the compiled rule surface of (e, ec).
+
+The servo setpoint clamp is the valve window the active reference asks for
+(`ReferenceWindow`): servo_setpoint_limit_m while tracking (the metering notch: fine
+position control), forging_servo_setpoint_limit_m for a blow move (the whole strike
+window). `step(..., window=)` takes it every sample; the PID's output and anti-windup
+limits follow it.
 """
 
 import math
 from dataclasses import dataclass, fields, replace
+
+from hammer_msgs_py.names import ReferenceWindow
 
 from .fuzzy import FuzzyGainTuner
 from .pid import PID
@@ -50,7 +58,8 @@ class ControllerConfig:
     scale_ki: float = 200.0            # ki = 200 +- 54
     scale_kd: float = 3.0              # kd = -5 +- 8.1
     # Spool setpoint limit (inside the +-30 mm servo stroke) and overlap compensation.
-    servo_setpoint_limit_m: float = 0.0075
+    servo_setpoint_limit_m: float = 0.0075          # tracking window
+    forging_servo_setpoint_limit_m: float = 0.028   # forging window: the whole strike edge
     overlap_compensation_m: float = 0.0015
     overlap_smoothing_m: float = 0.0005
     # Inner servo loop: proportional, current clamp.
@@ -71,6 +80,7 @@ class ControllerConfig:
         "quant_e_per_m": (0.0, 1e5), "quant_ec_s_per_m": (0.0, 1e5),
         "scale_kp": (0.0, 1e5), "scale_ki": (0.0, 1e5), "scale_kd": (0.0, 1e4),
         "servo_setpoint_limit_m": (1e-4, 0.030),
+        "forging_servo_setpoint_limit_m": (1e-4, 0.030),
         "overlap_compensation_m": (0.0, 0.01),
         "overlap_smoothing_m": (1e-5, 0.01),
         "servo_kp_ma_per_m": (0.0, 1e6),
@@ -93,6 +103,11 @@ class ControllerConfig:
             lo, hi = self.RANGES[f.name]
             if not lo <= v <= hi:
                 raise ValueError(f"{f.name}={v} outside [{lo}, {hi}]")
+        if self.forging_servo_setpoint_limit_m < self.servo_setpoint_limit_m:
+            raise ValueError(
+                f"forging_servo_setpoint_limit_m={self.forging_servo_setpoint_limit_m} must be >= "
+                f"servo_setpoint_limit_m={self.servo_setpoint_limit_m}: a blow's window includes "
+                "the tracking one")
         return self
 
 
@@ -126,6 +141,7 @@ class CascadeController:
         self._prev_error = None
         self._ec = 0.0
         self._bump_from = None       # servo setpoint to continue from after a switch
+        self.window = ReferenceWindow.TRACKING   # of the last step
         self.reset()
 
     # -- configuration -------------------------------------------------------------
@@ -133,17 +149,28 @@ class CascadeController:
     def mode(self):
         return self.config.mode
 
+    def servo_limit_m(self, window=ReferenceWindow.TRACKING):
+        """The servo setpoint clamp of a valve window (raises ValueError for another)."""
+        if window == ReferenceWindow.TRACKING:
+            return self.config.servo_setpoint_limit_m
+        if window == ReferenceWindow.FORGING:
+            return self.config.forging_servo_setpoint_limit_m
+        raise ValueError(f"valve window {window!r} not one of {list(ReferenceWindow.ALL)}")
+
+    def _set_pid_limits(self, limit_m):
+        lim = limit_m / self.config.pid_output_unit_m
+        self.pid.out_min, self.pid.out_max = -lim, lim
+
     def reconfigure(self, **changes):
         """Apply new settings (validated first: on error nothing changes), bumplessly."""
         new = replace(self.config, **changes).validate()
         old = self.config
         self.config = new
-        lim = new.servo_setpoint_limit_m / new.pid_output_unit_m
         # Keep the PID output continuous across a change of output unit.
         scale = old.pid_output_unit_m / new.pid_output_unit_m
         self.pid.integral *= scale
         self.pid.last_output *= scale
-        self.pid.out_min, self.pid.out_max = -lim, lim
+        self._set_pid_limits(self.servo_limit_m(self.window))
         self.pid.dt_s = new.dt_s
         self.pid.derivative_tau_s = new.derivative_tau_s
         self.pid.set_gains(new.kp, new.ki, new.kd)
@@ -158,6 +185,8 @@ class CascadeController:
         """Restart the law. With servo_setpoint_m the next setpoint continues from it
         (bumpless takeover); without, the PID starts fresh (integral 0, spool centred
         at zero error)."""
+        self.window = ReferenceWindow.TRACKING
+        self._set_pid_limits(self.config.servo_setpoint_limit_m)
         self.pid.reset()
         self._prev_error = None
         self._ec = 0.0
@@ -197,7 +226,7 @@ class CascadeController:
         return sp / (1.0 + comp / band)
 
     # -- the laws --------------------------------------------------------------------
-    def _tc_setpoint(self, ref_m, ref_vel_mps, ram_m):
+    def _tc_setpoint(self, ref_m, ref_vel_mps, ram_m, lim):
         c = self.config
         if self._tc_model_m is None:
             # Dead reckoning starts where the ram is when TC takes over (the operator
@@ -206,7 +235,7 @@ class CascadeController:
         v = ref_vel_mps + (ref_m - self._tc_model_m) / c.tc_approach_time_s
         # Plan no faster than the lever reaches within the spool limit, or the dead
         # reckoning would run ahead of the ram.
-        reach = max(c.servo_setpoint_limit_m - c.tc_overlap_m, 0.0)
+        reach = max(lim - c.tc_overlap_m, 0.0)
         v_down = c.tc_max_speed_mps if c.tc_spool_per_speed_down_s <= 0.0 else \
             min(c.tc_max_speed_mps, reach / c.tc_spool_per_speed_down_s)
         v_up = c.tc_max_speed_mps if c.tc_spool_per_speed_up_s <= 0.0 else \
@@ -219,10 +248,20 @@ class CascadeController:
             return -c.tc_overlap_m - v * c.tc_spool_per_speed_up_s
         return 0.0
 
-    def step(self, ref_m, ref_vel_mps, ram_m, servo_m):
-        """One control period; returns the valve current (mA)."""
+    def step(self, ref_m, ref_vel_mps, ram_m, servo_m, window=ReferenceWindow.TRACKING):
+        """One control period; returns the valve current (mA).
+
+        window: the active reference's valve window (ReferenceWindow.TRACKING or
+        FORGING); it sets the servo setpoint clamp and the PID's limits for this sample.
+        """
         c = self.config
         out = self.out
+        lim = self.servo_limit_m(window)         # refuses an unknown window
+        if window != self.window:
+            # The PID's output clamp and its integral follow the window: leaving the forging
+            # window clamps both back into the tracking one at this sample.
+            self.window = window
+            self._set_pid_limits(lim)
         error = ref_m - ram_m
         if self._prev_error is None:
             raw_rate = 0.0
@@ -235,9 +274,8 @@ class CascadeController:
             self._ec += (raw_rate - self._ec) * (c.dt_s / (tau + c.dt_s))
         else:
             self._ec = raw_rate
-        lim = c.servo_setpoint_limit_m
         if c.mode == "tc":
-            sp = self._tc_setpoint(ref_m, ref_vel_mps, ram_m)
+            sp = self._tc_setpoint(ref_m, ref_vel_mps, ram_m, lim)
             gains = (0.0, 0.0, 0.0)
             self._bump_from = None
         else:

@@ -9,12 +9,17 @@ optional velocity_mps). Sampling at time t:
 A new trajectory replaces the old one from its start time on: until then the old
 one still runs; queued trajectories that start later are dropped.
 An empty trajectory means "hold here" (the caller passes the measured position).
+Each trajectory carries its valve window (hammer_msgs_py.names.ReferenceWindow): it
+holds while that trajectory is the active segment; `hold()` (arming, an empty
+trajectory) is always tracking.
 """
 
 import math
 from bisect import bisect_right
 from dataclasses import dataclass
 from typing import Optional, Sequence, Tuple
+
+from hammer_msgs_py.names import ReferenceWindow
 
 
 class TrajectoryError(ValueError):
@@ -75,10 +80,11 @@ def hermite(t0, x0, v0, t1, x1, v1, t):
 
 
 class _Segment:
-    __slots__ = ("start_s", "points", "times", "from_pos", "from_vel", "has_vel")
+    __slots__ = ("start_s", "points", "times", "from_pos", "from_vel", "has_vel", "window")
 
-    def __init__(self, start_s, points, from_pos, from_vel):
+    def __init__(self, start_s, points, from_pos, from_vel, window=ReferenceWindow.TRACKING):
         self.start_s = start_s
+        self.window = window
         self.points = points
         self.times = [p.time_from_start_s for p in points]  # for bisection: O(log n) per sample
         self.from_pos = from_pos
@@ -135,14 +141,17 @@ class ReferenceGenerator:
         self._prune(now_s)
 
     def set_trajectory(self, start_s, points: Sequence[TrajectoryPoint], now_s,
-                       measured_m=None):
+                       measured_m=None, window=ReferenceWindow.TRACKING):
         """Install a trajectory; raises TrajectoryError (state unchanged) if refused.
 
         start_s <= now_s (or 0 in ROS) means start now. An empty point list means hold
-        here at measured_m.
+        here at measured_m (tracking, whatever the window). window: the valve window
+        while this trajectory is the active one.
         """
         if not math.isfinite(start_s):
             raise TrajectoryError(f"start time {start_s} s is not finite")
+        if window not in ReferenceWindow.ALL:
+            raise TrajectoryError(f"valve window {window!r} not one of {list(ReferenceWindow.ALL)}")
         if not points:
             if measured_m is None:
                 raise TrajectoryError("empty trajectory but no measured position to hold")
@@ -158,7 +167,7 @@ class ReferenceGenerator:
         else:
             from_pos, from_vel = points[0].position_m, 0.0
         self._segments = [s for s in self._segments if s.start_s < start_s]
-        self._segments.append(_Segment(start_s, points, from_pos, from_vel))
+        self._segments.append(_Segment(start_s, points, from_pos, from_vel, window))
         self._prune(now_s)
 
     def _prune(self, now_s):
@@ -166,8 +175,7 @@ class ReferenceGenerator:
         while len(self._segments) > 1 and self._segments[1].start_s <= now_s:
             self._segments.pop(0)
 
-    def sample(self, t_s) -> Tuple[float, float]:
-        """(position_m, velocity_mps) at time t_s; raises if nothing is active."""
+    def _segment_at(self, t_s):
         segs = self._segments
         if not segs:
             raise TrajectoryError("no reference")
@@ -177,9 +185,20 @@ class ReferenceGenerator:
                 seg = s
             else:
                 break
+        return seg
+
+    def sample(self, t_s) -> Tuple[float, float]:
+        """(position_m, velocity_mps) at time t_s; raises if nothing is active."""
+        seg = self._segment_at(t_s)
         if seg.start_s > t_s:          # before the first start: hold its from-point
             return seg.from_pos, 0.0
         return seg.sample(t_s)
+
+    def window_at(self, t_s) -> str:
+        """The valve window at time t_s: the active segment's; tracking before any has
+        started (the hold of the from-point); raises if nothing is active."""
+        seg = self._segment_at(t_s)
+        return seg.window if seg.start_s <= t_s else ReferenceWindow.TRACKING
 
     def advance(self, now_s):
         """Forget segments that can no longer be sampled (call once per sample)."""

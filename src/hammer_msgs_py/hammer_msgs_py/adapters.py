@@ -20,7 +20,7 @@ from . import labelled, wire
 from .errors import ContractError
 from .names import (CONTROLLER_MODES, JOINT_RAM, JOINT_SERVO, RAM_HEIGHT_MAX_M,
                     RAM_HEIGHT_MIN_M, REFERENCE_JOINTS, SERVO_STROKE_M,
-                    VALVE_CURRENT_MAX_MA, VALVE_CURRENT_MIN_MA)
+                    VALVE_CURRENT_MAX_MA, VALVE_CURRENT_MIN_MA, ReferenceWindow)
 from .timeconv import s_to_duration, s_to_sec_nanosec, s_to_stamp, stamp_to_s
 
 INF = math.inf
@@ -381,15 +381,22 @@ class ReferenceTrajectory:
     ``start_time_s`` is the header stamp; 0 means "start on receipt" (trajectory_msgs
     convention).  ``times_s`` are strictly increasing offsets from the start.  No points
     means "hold where you are".  Velocities are either given for every point or for none.
+    ``window`` is the ``header.frame_id``: the valve window the controller may use while
+    this trajectory is active (``ReferenceWindow.TRACKING`` = "", the default, or
+    ``ReferenceWindow.FORGING`` for a blow move).
     """
 
     start_time_s: float
     times_s: tuple[float, ...]
     positions_m: tuple[float, ...]
     velocities_mps: tuple[float, ...] | None = None
+    window: str = ReferenceWindow.TRACKING
 
     def validate(self) -> None:
         _in_range("ReferenceTrajectory.header.stamp", self.start_time_s, 0.0, INF)
+        if self.window not in ReferenceWindow.ALL:
+            raise ContractError("ReferenceTrajectory.header.frame_id", self.window,
+                                f"valve window must be one of {list(ReferenceWindow.ALL)}")
         n = len(self.times_s)
         if n > MAX_TRAJECTORY_POINTS:
             raise ContractError("ReferenceTrajectory.points", n, f"more than {MAX_TRAJECTORY_POINTS} points")
@@ -415,6 +422,7 @@ class ReferenceTrajectory:
         self.validate()
         msg = JointTrajectory()
         msg.joint_names = list(REFERENCE_JOINTS)
+        msg.header.frame_id = self.window
         s_to_stamp(self.start_time_s, msg.header.stamp)
         points = []
         for i, (t, p) in enumerate(zip(self.times_s, self.positions_m)):
@@ -450,7 +458,7 @@ class ReferenceTrajectory:
             if has_v:
                 velocities.append(float(point.velocities[0]))
         traj = cls(stamp_to_s(msg.header.stamp), tuple(times), tuple(positions),
-                   tuple(velocities) if with_velocity else None)
+                   tuple(velocities) if with_velocity else None, msg.header.frame_id)
         traj.validate()
         return traj
 

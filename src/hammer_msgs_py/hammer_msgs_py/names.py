@@ -34,6 +34,20 @@ SAMPLE_RATES_HZ = (250.0, 1000.0)
 CONTROLLER_MODES = ("tc", "pid", "fuzzy_pid")
 
 
+class ReferenceWindow:
+    """Valve window a reference trajectory asks for, carried in its ``header.frame_id``.
+
+    TRACKING (the empty frame id, what every plain JointTrajectory has): the controller
+    clamps the servo setpoint to ``servo_setpoint_limit_m`` (position control). FORGING:
+    the whole strike window, ``forging_servo_setpoint_limit_m``, for a blow move. The
+    window holds while that trajectory is the active one.
+    """
+
+    TRACKING = ""
+    FORGING = "forging"
+    ALL = (TRACKING, FORGING)
+
+
 class Topics:
     """Topic names (absolute)."""
 

@@ -36,7 +36,12 @@ CONTROLLER_PARAMS = register(Nodes.CONTROLLER, (
               min=0.0, max=1e5),
     ParamSpec("scale_kd", 3.0, "output scale: kd = kd' + scale_kd * delta_kd", "mm s/m",
               min=0.0, max=1e4),
-    ParamSpec("servo_setpoint_limit_m", 0.0075, "servo setpoint clamp (overlap + metering notch)", "m",
+    ParamSpec("servo_setpoint_limit_m", 0.0075,
+              "servo setpoint clamp while tracking (overlap + metering notch); the window of a "
+              "reference with an empty header.frame_id", "m", min=1e-4, max=SERVO_STROKE_M),
+    ParamSpec("forging_servo_setpoint_limit_m", 0.028,
+              "servo setpoint clamp while a reference with header.frame_id 'forging' is active: "
+              "the whole strike window a blow needs; >= servo_setpoint_limit_m", "m",
               min=1e-4, max=SERVO_STROKE_M),
     ParamSpec("overlap_compensation_m", 0.0015, "inverse of the main valve's closed band", "m",
               min=0.0, max=0.01),
@@ -55,7 +60,18 @@ CONTROLLER_PARAMS = register(Nodes.CONTROLLER, (
     ParamSpec("tc_approach_time_s", 0.1, "TC: time constant of the planned approach to the pass", "s",
               min=0.004, max=10.0),
     ParamSpec("tc_max_speed_mps", 2.0, "TC: planned ram speed limit", "m/s", min=0.0, max=10.0),
+    # The safe states' valve command (hammer_control.safe_valve): full reverse current
+    # while the strike edge may be open, then the safe current.
+    ParamSpec("strike_edge_closed_below_m", 0.0015,
+              "safe states: full reverse current while the servo position is above this (the "
+              "plant's main-valve overlap: above it the strike edge may be open)", "m",
+              min=-SERVO_STROKE_M, max=SERVO_STROKE_M),
+    ParamSpec("pilot_reverse_speed_mps", 0.708,
+              "pilot (servo cylinder) speed at full reverse current, for the watchdog's timed "
+              "reverse; plant: servo valve 100 L/min at 35 bar per edge, 14 MPa supply, "
+              "65/45 mm servo cylinder", "m/s", min=0.01, max=10.0),
 ))
 
 # Parameters that belong to the node, not to the control law.
-NODE_ONLY = ("state_timeout_s", "diagnostics_period_s")
+NODE_ONLY = ("state_timeout_s", "diagnostics_period_s", "strike_edge_closed_below_m",
+             "pilot_reverse_speed_mps")

@@ -75,6 +75,53 @@ def test_bad_affinity_refuses_to_start_a_node(monkeypatch, capsys):
     assert "HAMMER_CPU_AFFINITY='seven'" in capsys.readouterr().err
 
 
+@pytest.mark.parametrize("text,default,expected", [
+    ("", 0, 0), ("", 50, 50), (" ", 50, 50), ("0", 50, 0), ("70", 0, 70), ("99", 0, 99)])
+def test_realtime_priority_setting(monkeypatch, text, default, expected):
+    monkeypatch.setenv(runtime.RT_PRIORITY_ENV, text)
+    assert runtime.realtime_priority_setting(default) == expected
+
+
+@pytest.mark.parametrize("text", ["high", "-1", "100", "5.5"])
+def test_bad_realtime_priority_refuses_to_start_a_node(monkeypatch, capsys, text):
+    from hammer_control.controller_node import main
+
+    monkeypatch.setenv(runtime.RT_PRIORITY_ENV, text)
+    with pytest.raises(ValueError, match="whole number 0-99"):
+        runtime.realtime_priority_setting()
+    assert main(["--ros-args"]) == 2
+    assert f"HAMMER_RT_PRIORITY={text!r}" in capsys.readouterr().err
+
+
+def test_control_path_nodes_take_sched_fifo_by_default_where_permitted(tmp_path):
+    """As ros2_control's controller manager: the controller asks for SCHED_FIFO 50 unless
+    $HAMMER_RT_PRIORITY says otherwise; the planner (off the control path) never does."""
+    permitted = True
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    except PermissionError:
+        permitted = False
+    code = ("import os, sys, threading, time\n"
+            "from hammer_msgs_py import runtime\n"
+            "def report():\n"
+            "    time.sleep(4.0)\n"
+            "    main_thread = threading.main_thread().native_id  # the policy is per thread\n"
+            "    print(os.sched_getscheduler(main_thread) == os.SCHED_FIFO, flush=True)\n"
+            "    os.kill(os.getpid(), 2)\n"
+            "threading.Thread(target=report, daemon=True).start()\n"
+            "from hammer_control.{module} import main\n"
+            "sys.exit(main(['--ros-args']))\n")
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path))
+    env.pop(runtime.RT_PRIORITY_ENV, None)
+    results = {}
+    for module in ("controller_node", "planner.planner_node"):
+        out = subprocess.run([sys.executable, "-c", code.format(module=module)], env=env,
+                             capture_output=True, text=True, timeout=60)
+        results[module] = out.stdout.split()[-1] if out.stdout.split() else out.stderr[-500:]
+    assert results == {"controller_node": str(permitted), "planner.planner_node": "False"}
+
+
 def test_garbage_collector_paused_inside_and_restored_after():
     assert gc.isenabled()
     with runtime.paused_garbage_collector():

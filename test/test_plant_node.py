@@ -249,3 +249,12 @@ def test_help_exits_zero(capsys):
         main(["plant_sim", "--help"])
     assert exc.value.code == 0
     assert "usage" in capsys.readouterr().out
+
+
+def test_start_up_line_names_the_billet_on_its_defaults(ros_context):
+    plant = make_plant(ros_context)
+    assert plant._values["initial_workpiece_height_m"] == 0.18
+    assert "a 180 mm billet on the anvil" in plant._start_up_line(plant._values)
+    bare = make_plant(ros_context, initial_workpiece_height_m=0.0)
+    assert bare.plant.truth.workpiece_height_m == 0.0
+    assert "no workpiece" in bare._start_up_line(bare._values)

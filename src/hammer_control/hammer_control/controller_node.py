@@ -12,6 +12,7 @@ wires them to ROS. A reference's header.frame_id picks its valve window
 from __future__ import annotations
 
 import sys
+import time
 from dataclasses import fields
 
 from rclpy.node import Node
@@ -69,6 +70,8 @@ class ControllerNode(Node):
         self.watchdog_reverse = WatchdogReverse()
         self.reference = ReferenceGenerator()
         self.last_state = None
+        self._last_state_arrival_s = None
+        self.max_state_gap_s = 0.0
         self.last_command_ma = SAFE_VALVE_CURRENT_MA
         self._mode_index = {m: i for i, m in enumerate(CONTROLLER_MODES)}
 
@@ -133,6 +136,9 @@ class ControllerNode(Node):
             r.values["window"] = "none"
             r.values["servo_limit_m"] = "none"
         r.values["last_refusal"] = self.last_refusal
+        # Wall time between two state messages arriving, while armed, since the last arm:
+        # how far the control loop was from its sample period (a realtime figure).
+        r.values["max_state_gap_ms"] = f"{1e3 * self.max_state_gap_s:.2f}"
         return [r]
 
     # ------------------------------------------------------------------ parameters
@@ -175,6 +181,10 @@ class ControllerNode(Node):
             return
         now = self._now_s(state.sample_time_s)
         self.report.count("states")
+        arrived_s = time.monotonic()
+        if self.safety.armed and self._last_state_arrival_s is not None:
+            self.max_state_gap_s = max(self.max_state_gap_s, arrived_s - self._last_state_arrival_s)
+        self._last_state_arrival_s = arrived_s
         self.safety.on_state(now)
         self.watchdog_reverse.cancel()      # fresh servo position: the rule below decides
         self.last_state = state
@@ -288,6 +298,7 @@ class ControllerNode(Node):
             ok, message = self.safety.arm(True, self._now_s())
             if ok:
                 self._hold_here()
+                self.max_state_gap_s = 0.0
             else:
                 self._refuse("arm_refused", f"arm refused: {message}")
         else:
@@ -318,7 +329,7 @@ def main(argv=None):
     return run_node(lambda args: ControllerNode(), prog="controller",
                     description="Ram position controller (TC, PID, fuzzy-PID) of the forging "
                                 "hammer: /hammer/state + /hammer/reference -> valve command.",
-                    argv=argv)
+                    argv=argv, control_path=lambda node: True)
 
 
 if __name__ == "__main__":

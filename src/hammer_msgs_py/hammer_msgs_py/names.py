@@ -24,6 +24,13 @@ SAFE_VALVE_CURRENT_MA = -5.0
 # Geometry limits every node agrees on (m).
 RAM_HEIGHT_MIN_M = 0.0
 RAM_HEIGHT_MAX_M = 1.0
+
+
+def clamp_to_ram_range(position_m: float) -> float:
+    """A measured ram height as a reference may carry it: sensor noise reads just beyond the
+    stops (above 1.0 m at the top stop), and a reference there would be refused."""
+    return min(max(position_m, RAM_HEIGHT_MIN_M), RAM_HEIGHT_MAX_M)
+
 SERVO_STROKE_M = 0.030
 
 # Sampling.

@@ -11,7 +11,8 @@ from typing import Callable, Sequence
 ROS_ARGS_EPILOG = (
     "ROS arguments follow --ros-args, e.g. --ros-args -p name:=value, "
     "--params-file FILE, -r __node:=NAME, -p use_sim_time:=true.  "
-    "Environment: HAMMER_RT_PRIORITY=N runs the node under SCHED_FIFO at priority N; "
+    "Environment: HAMMER_RT_PRIORITY=N runs the node under SCHED_FIFO at priority N (0: "
+    "normal scheduling; the control path's default is 50 where permitted); "
     "HAMMER_CPU_AFFINITY=1 keeps it on CPU 1 (put a loop's nodes on one core); "
     "HAMMER_EXECUTOR=single selects SingleThreadedExecutor.")
 
@@ -45,13 +46,35 @@ def make_executor(context=None, kind: str | None = None):
     return rclpy.executors.SingleThreadedExecutor(context=context)
 
 
+# The control path (plant_sim in realtime, sensor_driver, controller, `cell --realtime`) asks
+# for SCHED_FIFO at this priority by default, where the machine allows it, as ros2_control's
+# controller manager does: on a shared machine a normal-priority loop waits behind whatever
+# else runs, and a wait of five samples trips the controller's watchdog.
+CONTROL_PATH_RT_PRIORITY = 50
+
+
+def realtime_priority_setting(default: int = 0) -> int:
+    """$HAMMER_RT_PRIORITY (0 = normal scheduling), or ``default`` when unset; ValueError
+    with the reason when it is not a whole number in 0-99."""
+    text = os.environ.get(RT_PRIORITY_ENV, "")
+    if not text.strip():
+        return default
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if not 0 <= value <= 99:
+        raise ValueError(f"{RT_PRIORITY_ENV}={text!r}: expected a whole number 0-99 (0 = normal scheduling)")
+    return value
+
+
 def apply_realtime_priority(priority: int | None = None) -> bool:
     """Run this process under SCHED_FIFO (``priority`` or $HAMMER_RT_PRIORITY); False if not allowed.
 
     Applies to the calling thread only (threads started later inherit it).
     """
     if priority is None:
-        priority = int(os.environ.get(RT_PRIORITY_ENV, "0") or 0)
+        priority = realtime_priority_setting()
     if priority <= 0:
         return False
     try:
@@ -96,9 +119,31 @@ def quiet_garbage_collector() -> None:
     """
     import gc
 
+    freeze_start_up_objects()
+    gc.disable()
+
+
+def enter_realtime(priority: int) -> bool:
+    """After start-up: SCHED_FIFO at ``priority`` (0: none) with the collector quiet, where
+    permitted; otherwise only the start-up objects frozen.  True if SCHED_FIFO was taken."""
+    if apply_realtime_priority(priority):
+        quiet_garbage_collector()
+        return True
+    freeze_start_up_objects()
+    return False
+
+
+def freeze_start_up_objects() -> None:
+    """Move everything made during start-up out of the collector's reach, collection still on.
+
+    A full collection walks every tracked object; after start-up that is rclpy, NumPy and
+    the node's own tables, a few hundred thousand objects and tens of milliseconds, in the
+    middle of a sample period.  Frozen, a collection walks only what was made since.
+    """
+    import gc
+
     gc.collect()
     gc.freeze()
-    gc.disable()
 
 
 @contextmanager
@@ -235,16 +280,20 @@ def parse_args(prog: str, description: str, argv: Sequence[str] | None,
 def run_node(make_node: Callable[[argparse.Namespace], object], *, prog: str, description: str,
              argv: Sequence[str] | None = None,
              add_arguments: Callable[[argparse.ArgumentParser], None] | None = None,
-             executor_kind: str | None = None) -> int:
+             executor_kind: str | None = None,
+             control_path: Callable[[object], bool] | None = None) -> int:
     """Parse arguments, start rclpy, spin the node until SIGINT/SIGTERM, shut down cleanly.
 
     ``make_node(args)`` builds the node after rclpy is initialised.  A node may define
     ``close()``; it is called on the way out whatever ended the spin.  Bad start-up
     parameters (ContractError) end the process with exit code 2 and a one-line reason.
+    ``control_path(node)`` true: the node asks for SCHED_FIFO at CONTROL_PATH_RT_PRIORITY
+    unless $HAMMER_RT_PRIORITY says otherwise.
     """
     args, argv = parse_args(prog, description, argv, add_arguments)
     try:
         apply_cpu_affinity()
+        realtime_priority_setting()  # a bad value is refused before anything starts
     except ValueError as err:
         print(f"{prog}: {err}", file=sys.stderr)
         return 2
@@ -266,8 +315,11 @@ def run_node(make_node: Callable[[argparse.Namespace], object], *, prog: str, de
         executor.add_node(node)
         # After start-up: the middleware's own threads keep the normal policy (giving them
         # SCHED_FIFO too did not help in measurement, docs/ARCHITECTURE.md).
-        if apply_realtime_priority():
-            quiet_garbage_collector()
+        default = CONTROL_PATH_RT_PRIORITY if control_path is not None and control_path(node) else 0
+        priority = realtime_priority_setting(default)
+        if not enter_realtime(priority) and priority > 0:
+            node.get_logger().warning(f"SCHED_FIFO priority {priority} not permitted here: "
+                                      "normal scheduling (run as root or with CAP_SYS_NICE)")
         spin_until_shutdown(executor, stop=stop)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

@@ -297,7 +297,7 @@ class PlantSimNode(Node):
 def main(argv=None) -> int:
     return run_node(lambda args: PlantSimNode(), prog="plant_sim",
                     description="Hydraulic forging-hammer plant simulator (A/D frames, truth, /clock).",
-                    argv=argv)
+                    argv=argv, control_path=lambda node: node.mode == MODE_REALTIME)
 
 
 if __name__ == "__main__":

@@ -190,7 +190,7 @@ def main(argv=None) -> int:
     return run_node(lambda args: SensorDriverNode(), prog="sensor_driver",
                     description="Sensor driver: A/D frames (topic or bag) -> calibrated, filtered "
                                 "/hammer/state with health on /diagnostics.",
-                    argv=argv)
+                    argv=argv, control_path=lambda node: True)
 
 
 if __name__ == "__main__":

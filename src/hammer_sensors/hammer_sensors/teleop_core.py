@@ -22,7 +22,7 @@ import math
 from dataclasses import dataclass
 from typing import Sequence
 
-from hammer_msgs_py.names import RAM_HEIGHT_MAX_M, RAM_HEIGHT_MIN_M
+from hammer_msgs_py.names import RAM_HEIGHT_MAX_M, RAM_HEIGHT_MIN_M, clamp_to_ram_range
 
 POSITION_MODE = "position"
 VELOCITY_MODE = "velocity"
@@ -110,11 +110,6 @@ class TeleopConfig:
         low = min(self.min_setpoint_m, target_m)
         high = max(self.max_setpoint_m, target_m)
         return min(high, max(low, target_m + delta_m))
-
-
-def clamp_to_ram_range(position_m: float) -> float:
-    """A measured position as a valid reference: sensor noise can read just beyond the stops."""
-    return min(RAM_HEIGHT_MAX_M, max(RAM_HEIGHT_MIN_M, position_m))
 
 
 class SetpointShaper:

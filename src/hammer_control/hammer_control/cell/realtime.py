@@ -1,18 +1,34 @@
-"""``cell --realtime``: the whole graph in one process against the wall clock, until Ctrl-C."""
+"""``cell --realtime``: the cell against the wall clock, until Ctrl-C.
+
+Two processes.  This one runs the control path, plant_sim -> sensor_driver -> controller,
+on one executor and nothing else; the planner runs in a process of its own, started and
+stopped here.  The planner's work on a strike (inverting the energy model, planning the
+cycle: tens of milliseconds of Python) would otherwise run in a callback beside the plant's
+sample timer, and a late sample trips the controller's watchdog (docs/ARCHITECTURE.md).
+"""
 from __future__ import annotations
+
+import os
+import subprocess
+import sys
 
 import rclpy
 from rclpy.executors import ExternalShutdownException
 
-from hammer_msgs_py.runtime import close_nodes, init_ros, make_executor, spin_until_shutdown
+from hammer_msgs_py.runtime import (CONTROL_PATH_RT_PRIORITY, CPU_AFFINITY_ENV, RT_PRIORITY_ENV,
+                                    apply_cpu_affinity, close_nodes, enter_realtime, init_ros,
+                                    make_executor, realtime_priority_setting)
 
 from .experiments import ControllerSetup
 from .runner import build_graph
 
-STRIKE_SERVO_LIMIT_M = 0.028
+PLANNER_MODULE = "hammer_control.planner.planner_node"
+PLANNER_STOP_TIMEOUT_S = 10.0
+# The billet the cell forges (plant_sim's default too).
+CELL_WORKPIECE_HEIGHT_M = 0.18
 
 HOW_TO_DRIVE = """\
-cell (realtime): plant_sim, sensor_driver, controller ({mode}), planner, recorder={bag} running.
+cell (realtime): plant_sim, sensor_driver, controller ({mode}) in this process; planner in process {planner_pid}.
 The controller starts disarmed (valve at its safe state: the ram rises to the top stop).
 From another terminal (. install/setup.sh first):
   install/hammer_control/lib/hammer_control/cellctl arm          # then estop / reset / disarm
@@ -23,25 +39,70 @@ On a full ROS 2 install: ros2 service call /hammer/controller/arm std_srvs/srv/S
 Ctrl-C stops the cell."""
 
 
+def ros_arguments(argv) -> list[str]:
+    """The ROS arguments of ``argv`` (from the first --ros-args on), for the planner process."""
+    argv = list(argv)
+    return argv[argv.index("--ros-args"):] if "--ros-args" in argv else []
+
+
+def start_planner(argv) -> subprocess.Popen:
+    """The planner in its own process, with the cell's ROS arguments (its parameters).
+
+    It keeps the normal scheduling policy and every CPU: its work is off the control path and
+    must not compete with it for the loop's core (this process takes SCHED_FIFO, by default,
+    and any HAMMER_CPU_AFFINITY only after starting it).
+    """
+    env = {k: v for k, v in os.environ.items() if k not in (RT_PRIORITY_ENV, CPU_AFFINITY_ENV)}
+    return subprocess.Popen([sys.executable, "-m", PLANNER_MODULE, *ros_arguments(argv)], env=env)
+
+
+def stop_process(proc: subprocess.Popen, timeout_s: float = PLANNER_STOP_TIMEOUT_S) -> None:
+    if proc.poll() is None:
+        proc.terminate()
+        try:
+            proc.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
 def run_realtime(argv, *, sample_rate_hz: float = 250.0, mode: str = "fuzzy_pid",
                  bag_path=None) -> int:
-    stop = init_ros(list(argv))
-    executor = make_executor()
+    planner = start_planner(argv)  # before this process takes its CPUs and priority
     nodes = []
     try:
-        # A strike needs the full pilot stroke; the tracking experiments keep the narrower
-        # default limit (docs/CONTROL.md, docs/PLANNER.md).
-        setup = ControllerSetup(mode, mode, {"servo_setpoint_limit_m": STRIKE_SERVO_LIMIT_M})
-        nodes = build_graph(None, setup, initial_ram_height_m=1.0,
-                            plant_mode="realtime", sample_rate_hz=sample_rate_hz,
-                            bag_path=bag_path, workpiece_height_m=0.18)
-        for node in nodes:
-            executor.add_node(node)
-        print(HOW_TO_DRIVE.format(mode=mode, bag=bag_path or "off"), flush=True)
-        spin_until_shutdown(executor, stop=stop)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+        try:
+            apply_cpu_affinity()
+            priority = realtime_priority_setting(CONTROL_PATH_RT_PRIORITY)
+        except ValueError as err:
+            print(f"cell: {err}", file=sys.stderr)
+            return 2
+        stop = init_ros(list(argv))
+        executor = make_executor()
+        try:
+            nodes = build_graph(None, ControllerSetup(mode, mode), initial_ram_height_m=1.0,
+                                plant_mode="realtime", sample_rate_hz=sample_rate_hz,
+                                bag_path=bag_path, workpiece_height_m=CELL_WORKPIECE_HEIGHT_M,
+                                with_planner=False)
+            for node in nodes:
+                executor.add_node(node)
+            if not enter_realtime(priority) and priority > 0:
+                nodes[0].get_logger().warning(f"SCHED_FIFO priority {priority} not permitted here: "
+                                              "normal scheduling (run as root or with CAP_SYS_NICE)")
+            print(HOW_TO_DRIVE.format(mode=mode, planner_pid=planner.pid), flush=True)
+            logger = nodes[0].get_logger()
+            planner_reported = False
+            while rclpy.ok() and not stop.requested:
+                executor.spin_once(timeout_sec=0.1)
+                if not planner_reported and planner.poll() is not None:
+                    planner_reported = True
+                    logger.error(f"planner process ended (exit {planner.returncode}); the control "
+                                 "loop keeps running; restart it with `ros2 run hammer_control planner`")
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass
+        finally:
+            close_nodes(executor, nodes)
+            rclpy.try_shutdown()
     finally:
-        close_nodes(executor, nodes)
-        rclpy.try_shutdown()
+        stop_process(planner)
     return 0

@@ -22,7 +22,7 @@ from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import SetBool
 from trajectory_msgs.msg import JointTrajectory
 
-from hammer_msgs_py import ContractError, Services, Topics
+from hammer_msgs_py import ContractError, Nodes, Services, Topics
 from hammer_msgs_py.adapters import ControllerStatus, HammerState, ReferenceTrajectory
 from hammer_msgs_py.qos import REFERENCE_QOS, SAMPLE_QOS
 from hammer_msgs_py.runtime import close_nodes, make_executor, paused_garbage_collector, spin_until
@@ -117,10 +117,11 @@ class CellOperator(Node):
 def build_graph(context, controller: ControllerSetup, *, initial_ram_height_m: float,
                 plant_mode: str = "lockstep", sample_rate_hz: float = 250.0,
                 bag_path: Path | None = None, plant_overrides: dict | None = None,
-                workpiece_height_m: float = 0.0, clock_period_s: float = CELL_CLOCK_PERIOD_S) -> list:
+                workpiece_height_m: float = 0.0, clock_period_s: float = CELL_CLOCK_PERIOD_S,
+                with_planner: bool = True) -> list:
     """Instantiate the cell's nodes on ``context``: plant_sim, sensor_driver, controller,
-    planner, and the recorder when ``bag_path`` is given.  In lockstep every node but the
-    plant runs on the plant's simulated clock."""
+    the planner unless ``with_planner`` is false, and the recorder when ``bag_path`` is given.
+    In lockstep every node but the plant runs on the plant's simulated clock."""
     from hammer_plant.plant_node import PlantSimNode
     from hammer_sensors.driver_node import SensorDriverNode
 
@@ -140,12 +141,16 @@ def build_graph(context, controller: ControllerSetup, *, initial_ram_height_m: f
                     "initial_servo_position_m": 0.0,
                     "initial_workpiece_height_m": float(workpiece_height_m)}
     plant_values.update(plant_overrides or {})
+    if plant_mode == "lockstep":
+        # One progress line per experiment run is what the suite prints, not each start-up.
+        rclpy.logging.get_logger(Nodes.PLANT_SIM).set_level(LoggingSeverity.WARN)
     nodes = [PlantSimNode(context=context, parameter_overrides=params(plant_values))]
     nodes.append(SensorDriverNode(context=context, parameter_overrides=params(sim)))
     ctl_values = dict(sim, mode=controller.mode, dt_s=1.0 / sample_rate_hz, **controller.parameters)
     nodes.append(ControllerNode(context=context, parameter_overrides=params(ctl_values)))
-    nodes.append(PlannerNode(context=context, parameter_overrides=params(
-        dict(sim, workpiece_height_m=float(workpiece_height_m)) if workpiece_height_m > 0 else sim)))
+    if with_planner:
+        nodes.append(PlannerNode(context=context, parameter_overrides=params(
+            dict(sim, workpiece_height_m=float(workpiece_height_m)) if workpiece_height_m > 0 else sim)))
     if bag_path is not None:
         from hammer_sensors.bag.recorder_node import BagRecorder
 

@@ -8,26 +8,17 @@ scores is the plant's own kinetic energy at impact, never the planner's estimate
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 from hammer_control.controllers import CascadeController, ControllerConfig
 from hammer_control.reference import ReferenceGenerator, TrajectoryPoint
+from hammer_msgs_py.names import ReferenceWindow
 from hammer_plant.model import HammerPlant
 from hammer_plant.params import PlantParams
 
 from .programs import BlowProgram, BlowRecord, ProgramEvent, StateSample, TimedTrajectory
 
 SAMPLE_PERIOD_S = 0.004
-# Strikes need the whole main-valve window: the controller's spool setpoint limit must
-# allow the full servo stroke (a smaller limit, good for slow tracking, keeps the spool
-# in the metering notch and caps the strike at a fraction of a metre per second).
-FORGING_SERVO_SETPOINT_LIMIT_M = 0.028
-
-
-def forging_controller_config(**changes) -> ControllerConfig:
-    """The cascade controller's default law with the spool limit a strike needs."""
-    return replace(ControllerConfig(), servo_setpoint_limit_m=FORGING_SERVO_SETPOINT_LIMIT_M,
-                   **changes).validate()
 
 
 @dataclass
@@ -54,7 +45,7 @@ class ClosedLoop:
                  seed: int = 0, measured: bool = False) -> None:
         self.plant = HammerPlant(plant_params or PlantParams(), seed=seed)
         self.plant.reset(ram_height_m=ram_height_m, workpiece_height_m=workpiece_height_m)
-        self.controller = CascadeController(controller or forging_controller_config())
+        self.controller = CascadeController(controller or ControllerConfig())
         self.reference = ReferenceGenerator()
         self.reference.hold(ram_height_m, 0.0)
         self._first_impacts: list[float] = []
@@ -89,7 +80,9 @@ class ClosedLoop:
         times, positions, velocities = trajectory.trajectory.arrays()
         points = [TrajectoryPoint(t, p, v) for t, p, v in zip(times, positions, velocities)]
         now = self.plant.truth.time_s
-        self.reference.set_trajectory(trajectory.start_time_s, points, now, self._state[0])
+        # Every program trajectory asks for the full valve window, as the planner node's do.
+        self.reference.set_trajectory(trajectory.start_time_s, points, now, self._state[0],
+                                      window=ReferenceWindow.FORGING)
 
     def step(self) -> None:
         truth = self.plant.truth
@@ -97,7 +90,7 @@ class ClosedLoop:
         ref, ref_vel = self.reference.sample(now)
         self.reference.advance(now)
         ram_m, _, servo_m = self._state
-        current = self.controller.step(ref, ref_vel, ram_m, servo_m)
+        current = self.controller.step(ref, ref_vel, ram_m, servo_m, self.reference.window_at(now))
         self.plant.step(current, SAMPLE_PERIOD_S)
         self._measure()
         after = self.plant.truth

@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, replace
 
-from hammer_msgs_py.names import RAM_HEIGHT_MAX_M, RAM_HEIGHT_MIN_M
+from hammer_msgs_py.names import clamp_to_ram_range
 
 from .blow_detector import BlowDetector, DetectedBlow, DetectorSettings
 from .energy_model import (EnergyModelParams, StrikeLimits, StrikeSetpoint, invert_energy,
@@ -55,11 +55,8 @@ class StateSample:
 
     @property
     def reference_position_m(self) -> float:
-        """The measured position as a reference may carry it: within the contract's range.
-
-        At the top stop the measurement lies above 1.0 m by the sensor noise; a reference
-        starting there would be refused."""
-        return min(max(self.ram_position_m, RAM_HEIGHT_MIN_M), RAM_HEIGHT_MAX_M)
+        """The measured position as a reference may carry it: within the contract's range."""
+        return clamp_to_ram_range(self.ram_position_m)
 
 
 @dataclass(frozen=True)

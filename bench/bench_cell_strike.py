@@ -1,0 +1,116 @@
+"""`cell --realtime` striking continuously: does the control loop keep its samples?
+
+Starts the cell as a user would (`cell --realtime`, its defaults: no realtime priority, no
+CPU affinity), arms it, holds for a while (the floor: the same loop with nothing planned),
+then runs the planner's continuous program at the default blow energy and the fastest rate
+the planner accepts, for 60 s.  The controller reports the longest gap between two state
+messages since it was armed (``max_state_gap_ms`` in its /diagnostics), and its watchdog
+trips; the figures are those of the strike phase, beside the hold phase's (30 s armed, no
+program: what this machine's scheduling gives the loop with nothing planned) and their ratio.
+"""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from procs import stop_all
+
+ROOT = Path(__file__).resolve().parents[1]
+SRC = [ROOT / "src" / p for p in ("hammer_msgs_py", "hammer_plant", "hammer_sensors", "hammer_control")]
+STRIKE_S = float(os.environ.get("HAMMER_BENCH_STRIKE_S", "60"))
+HOLD_S = float(os.environ.get("HAMMER_BENCH_HOLD_S", "30"))
+ENERGY_J = 12000.0
+SAMPLE_PERIOD_MS = 4.0
+
+
+def _phase_figures(client, nodes) -> dict:
+    counters = client.fresh_counters(nodes.CONTROLLER)
+    return {"max_sample_gap_ms": float(counters.get("max_state_gap_ms", "nan")),
+            "watchdog_trips": int(counters.get("watchdog_trips", -1))}
+
+
+def _rearm(client) -> None:
+    """Disarm and arm: the controller's longest-gap figure starts again at the arm."""
+    client.disarm()
+    ok, message = client.arm()
+    if not ok:
+        raise RuntimeError(f"arm refused: {message}")
+
+
+def bench_cell_strike() -> dict:
+    for path in SRC:
+        sys.path.insert(0, str(path))
+    import rclpy
+
+    from hammer_control.cell.client import CellClient
+    from hammer_control.planner.energy_model import EnergyModelParams
+    from hammer_control.planner.settings import fastest_rate_per_min, planner_config
+    from hammer_msgs_py import Nodes, Services
+    from hammer_msgs_py.params_planner import PLANNER_PARAMS
+    from hammer_msgs_py.runtime import make_executor
+
+    defaults = {p.name: p.default for p in PLANNER_PARAMS}
+    rate = fastest_rate_per_min(planner_config(defaults, EnergyModelParams()), ENERGY_J,
+                                defaults["workpiece_height_m"])
+    domain = 100 + (os.getpid() + 7) % 100  # a domain of its own, away from the tests' 10-99
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(map(str, SRC)), ROS_DOMAIN_ID=str(domain),
+               ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    env.pop("HAMMER_RT_PRIORITY", None)
+    env.pop("HAMMER_CPU_AFFINITY", None)
+    cell = subprocess.Popen([sys.executable, "-m", "hammer_control.cell.main", "--realtime"], env=env,
+                            stdout=subprocess.DEVNULL)
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=domain)
+    executor = make_executor(context)
+    node = rclpy.create_node("bench_cell_strike", context=context)
+    executor.add_node(node)
+    try:
+        client = CellClient(node, executor)
+        # The floor starts once the planner's process is up: its start-up (imports, DDS
+        # discovery) shares the two cores, and is not what is measured.
+        if not client.wait(lambda: Nodes.PLANNER in client.diagnostics, 60.0):
+            raise RuntimeError("the planner process did not report")
+        ok, message = client.arm(timeout_s=60.0)
+        if not ok:
+            raise RuntimeError(f"arm refused: {message}")
+        client.wait(lambda: False, HOLD_S)
+        hold = _phase_figures(client, Nodes)
+        _rearm(client)
+        ok, message = client.set_planner(program="continuous", energy_j=ENERGY_J, blow_rate_per_min=rate)
+        if not ok:
+            raise RuntimeError(f"planner refused: {message}")
+        ok, message = client.strike_when_ready()
+        if not ok:
+            raise RuntimeError(f"strike refused: {message}")
+        started = time.monotonic()
+        client.wait(lambda: False, STRIKE_S)
+        strikes = _phase_figures(client, Nodes)
+        blows = len(client.blows)
+        client.trigger(Services.STOP)
+        elapsed = time.monotonic() - started
+        energies = [b.delivered_energy_j for b in client.blows]
+        return {"realtime_cell_strike": {
+            "blows": blows, "duration_s": round(elapsed, 1), "energy_j": ENERGY_J,
+            "blow_rate_per_min": rate,
+            "watchdog_trips": strikes["watchdog_trips"],
+            "max_sample_gap_ms": strikes["max_sample_gap_ms"],
+            "max_sample_gap_periods": round(strikes["max_sample_gap_ms"] / SAMPLE_PERIOD_MS, 2),
+            "hold_max_sample_gap_ms": hold["max_sample_gap_ms"],
+            "hold_watchdog_trips": hold["watchdog_trips"],
+            "max_sample_gap_vs_hold": round(strikes["max_sample_gap_ms"] / hold["max_sample_gap_ms"], 2),
+            "mean_delivered_energy_j": round(sum(energies) / len(energies), 1) if energies else None,
+        }}
+    finally:
+        executor.remove_node(node)
+        node.destroy_node()
+        executor.shutdown()
+        rclpy.try_shutdown(context=context)
+        stop_all([cell])
+
+
+if __name__ == "__main__":
+    print(json.dumps(bench_cell_strike(), indent=2))

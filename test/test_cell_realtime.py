@@ -1,0 +1,98 @@
+"""The README's walk-through on the wall clock: arm, strike, continuous blows.
+
+Once with the cell as `cell --realtime` starts it, once with every node in its own process as
+`ros2 run` starts them with their defaults.  Driven only through the contract (services,
+planner parameters, topics), as cellctl or an HMI would.
+"""
+from __future__ import annotations
+
+import pytest
+import rclpy
+
+from hammer_control.cell.client import CellClient
+from hammer_msgs_py import Nodes, Services
+from installed import Processes
+
+SINGLE_ENERGY_J = 12000.0  # the planner's default
+CONTINUOUS_BLOWS = 20
+CONTINUOUS_ENERGY_J = 6000.0
+CONTINUOUS_RATE_PER_MIN = 60.0
+
+
+@pytest.fixture
+def processes(tmp_path):
+    procs = Processes(tmp_path)
+    try:
+        yield procs
+    finally:
+        procs.stop()
+        print(procs.logs())
+
+
+@pytest.fixture
+def client(ros_context, executor):
+    node = rclpy.create_node("realtime_cell_test", context=ros_context)
+    executor.add_node(node)
+    return CellClient(node, executor)
+
+
+def planner_idle(client: CellClient) -> bool:
+    status = client.diagnostics.get(Nodes.PLANNER)
+    return status is not None and status.message.startswith("idle")
+
+
+def strike_and_blow_on(client: CellClient, processes: Processes) -> None:
+    ok, message = client.arm(timeout_s=60.0)
+    assert ok, message
+    ok, message = client.strike_when_ready()
+    assert ok, message
+    assert client.wait(lambda: len(client.blows) == 1, 20.0), client.diagnostics.get(Nodes.PLANNER)
+    blow = client.blows[0]
+    assert blow.requested_energy_j == SINGLE_ENERGY_J
+    assert blow.delivered_energy_j == pytest.approx(SINGLE_ENERGY_J, rel=0.05)
+    assert blow.workpiece_height_m < 0.18  # it landed on the billet and deformed it
+
+    assert client.wait(lambda: planner_idle(client), 10.0)
+    ok, message = client.set_planner(program="continuous", energy_j=CONTINUOUS_ENERGY_J,
+                                     blow_rate_per_min=CONTINUOUS_RATE_PER_MIN,
+                                     blow_count=CONTINUOUS_BLOWS)
+    assert ok, message
+    ok, message = client.strike_when_ready()
+    assert ok, message
+    seconds = CONTINUOUS_BLOWS * 60.0 / CONTINUOUS_RATE_PER_MIN + 20.0
+    assert client.wait(lambda: len(client.blows) == 1 + CONTINUOUS_BLOWS, seconds), \
+        (len(client.blows), client.counters(Nodes.PLANNER))
+    energies = [b.delivered_energy_j for b in client.blows[1:]]
+    assert all(e > 0.5 * CONTINUOUS_ENERGY_J for e in energies), energies
+
+    controller = client.fresh_counters(Nodes.CONTROLLER)
+    assert controller["watchdog_trips"] == "0", controller
+    assert controller["safety"] == "armed", controller
+    planner = client.fresh_counters(Nodes.PLANNER)
+    assert planner["programs_aborted"] == "0" and planner["missed_blows"] == "0", planner
+    assert processes.dead() == []
+
+
+@pytest.mark.slow
+def test_cell_realtime_strikes_by_hand(processes, client):
+    processes.ros2_run("hammer_control", "cell", "--realtime")
+    strike_and_blow_on(client, processes)
+
+
+@pytest.mark.slow
+def test_nodes_in_separate_processes_strike_with_their_defaults(processes, client):
+    processes.ros2_run("hammer_plant", "plant_sim", "--ros-args", "-p", "mode:=realtime")
+    processes.ros2_run("hammer_sensors", "sensor_driver")
+    processes.ros2_run("hammer_control", "controller", "--ros-args", "-p", "mode:=fuzzy_pid")
+    processes.ros2_run("hammer_control", "planner")
+    strike_and_blow_on(client, processes)
+
+
+def test_strike_while_disarmed_is_refused_at_the_service(processes, client):
+    # The cell hands its ROS arguments to the planner's process.
+    processes.ros2_run("hammer_control", "cell", "--realtime", "--ros-args", "-p", "energy_j:=9000.0")
+    assert client.wait(lambda: "not armed" in client.counters(Nodes.PLANNER).get("controller", ""), 60.0)
+    ok, message = client.trigger(Services.STRIKE, timeout_s=30.0)
+    assert not ok and "not armed" in message
+    assert client.wait(lambda: client.counters(Nodes.PLANNER).get("requests_refused") == "1", 5.0)
+    assert client.planner_parameter("energy_j") == 9000.0

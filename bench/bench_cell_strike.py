@@ -1,7 +1,7 @@
 """`cell --realtime` striking continuously: does the control loop keep its samples?
 
-Starts the cell as a user would (`cell --realtime`, its defaults: no realtime priority, no
-CPU affinity), arms it, holds for a while (the floor: the same loop with nothing planned),
+Starts the cell as a user would (`cell --realtime`, its defaults: SCHED_FIFO 50 for the
+control path where permitted, no CPU affinity), arms it, holds for a while (the floor: the same loop with nothing planned),
 then runs the planner's continuous program at the default blow energy and the fastest rate
 the planner accepts, for 60 s.  The controller reports the longest gap between two state
 messages since it was armed (``max_state_gap_ms`` in its /diagnostics), and its watchdog
@@ -27,10 +27,13 @@ ENERGY_J = 12000.0
 SAMPLE_PERIOD_MS = 4.0
 
 
-def _phase_figures(client, nodes) -> dict:
+def _phase_figures(client, nodes, trips_before: int = 0) -> dict:
+    """The controller's figures at the end of a phase; trips counted within the phase."""
     counters = client.fresh_counters(nodes.CONTROLLER)
+    trips = int(counters.get("watchdog_trips", -1))
     return {"max_sample_gap_ms": float(counters.get("max_state_gap_ms", "nan")),
-            "watchdog_trips": int(counters.get("watchdog_trips", -1))}
+            "watchdog_trips": trips - trips_before, "trips_total": trips,
+            "armed_at_end": counters.get("safety") == "armed"}
 
 
 def _rearm(client) -> None:
@@ -88,7 +91,7 @@ def bench_cell_strike() -> dict:
             raise RuntimeError(f"strike refused: {message}")
         started = time.monotonic()
         client.wait(lambda: False, STRIKE_S)
-        strikes = _phase_figures(client, Nodes)
+        strikes = _phase_figures(client, Nodes, hold["trips_total"])
         blows = len(client.blows)
         client.trigger(Services.STOP)
         elapsed = time.monotonic() - started
@@ -100,7 +103,9 @@ def bench_cell_strike() -> dict:
             "max_sample_gap_ms": strikes["max_sample_gap_ms"],
             "max_sample_gap_periods": round(strikes["max_sample_gap_ms"] / SAMPLE_PERIOD_MS, 2),
             "hold_max_sample_gap_ms": hold["max_sample_gap_ms"],
+            "armed_at_end": strikes["armed_at_end"],
             "hold_watchdog_trips": hold["watchdog_trips"],
+            "hold_armed_at_end": hold["armed_at_end"],
             "max_sample_gap_vs_hold": round(strikes["max_sample_gap_ms"] / hold["max_sample_gap_ms"], 2),
             "mean_delivered_energy_j": round(sum(energies) / len(energies), 1) if energies else None,
         }}

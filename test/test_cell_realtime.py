@@ -6,12 +6,14 @@ planner parameters, topics), as cellctl or an HMI would.
 """
 from __future__ import annotations
 
+import subprocess
+
 import pytest
 import rclpy
 
 from hammer_control.cell.client import CellClient
-from hammer_msgs_py import Nodes, Services
-from installed import Processes
+from hammer_msgs_py import Nodes
+from installed import Processes, executable_path, install_env
 
 SINGLE_ENERGY_J = 12000.0  # the planner's default
 CONTINUOUS_BLOWS = 20
@@ -88,11 +90,33 @@ def test_nodes_in_separate_processes_strike_with_their_defaults(processes, clien
     strike_and_blow_on(client, processes)
 
 
-def test_strike_while_disarmed_is_refused_at_the_service(processes, client):
+def cellctl(client: CellClient, *args: str) -> str:
+    """The README's `cellctl ARGS`, run while this test's node keeps taking messages."""
+    proc = subprocess.Popen([executable_path("hammer_control", "cellctl"), *args], env=install_env(),
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    client.wait(lambda: proc.poll() is not None, 60.0)
+    out, _ = proc.communicate(timeout=10)
+    return out.strip()
+
+
+@pytest.mark.slow
+def test_the_readme_walk_through_with_cellctl(processes, client):
+    """strike refused while disarmed, arm, strike, estop, status: as the README types them."""
     # The cell hands its ROS arguments to the planner's process.
     processes.ros2_run("hammer_control", "cell", "--realtime", "--ros-args", "-p", "energy_j:=9000.0")
     assert client.wait(lambda: "not armed" in client.counters(Nodes.PLANNER).get("controller", ""), 60.0)
-    ok, message = client.trigger(Services.STRIKE, timeout_s=30.0)
-    assert not ok and "not armed" in message
+    out = cellctl(client, "strike")
+    assert out.startswith("strike: failed") and "not armed" in out, out
     assert client.wait(lambda: client.counters(Nodes.PLANNER).get("requests_refused") == "1", 5.0)
     assert client.planner_parameter("energy_j") == 9000.0
+    assert cellctl(client, "arm") == "arm: ok: armed"
+    assert client.wait(lambda: "armed" == client.counters(Nodes.PLANNER).get("controller"), 10.0)
+    assert cellctl(client, "strike") == "strike: ok: started single"
+    assert client.wait(lambda: len(client.blows) == 1, 20.0), client.diagnostics.get(Nodes.PLANNER)
+    assert client.blows[0].delivered_energy_j == pytest.approx(9000.0, rel=0.05)
+    assert cellctl(client, "estop").startswith("estop: ok")
+    status = cellctl(client, "status")
+    assert "estop True" in status and "armed False" in status, status
+    assert cellctl(client, "arm").startswith("arm: failed")  # latched until reset
+    assert cellctl(client, "reset").startswith("reset: ok")
+    assert cellctl(client, "arm") == "arm: ok: armed"

@@ -181,10 +181,12 @@ class ControllerNode(Node):
             return
         now = self._now_s(state.sample_time_s)
         self.report.count("states")
+        # The gap from a state that came while armed: one long enough to trip the watchdog
+        # is counted too (the trip has left ARMED by the time the late state arrives).
         arrived_s = time.monotonic()
-        if self.safety.armed and self._last_state_arrival_s is not None:
+        if self._last_state_arrival_s is not None:
             self.max_state_gap_s = max(self.max_state_gap_s, arrived_s - self._last_state_arrival_s)
-        self._last_state_arrival_s = arrived_s
+        self._last_state_arrival_s = arrived_s if self.safety.armed else None
         self.safety.on_state(now)
         self.watchdog_reverse.cancel()      # fresh servo position: the rule below decides
         self.last_state = state

@@ -52,15 +52,9 @@ class Processes:
     def stop(self) -> None:
         import signal
 
-        for _, proc in self.procs:
-            if proc.poll() is None:
-                proc.send_signal(signal.SIGINT)
-        for _, proc in self.procs:
-            try:
-                proc.wait(timeout=15)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
+        from hammer_msgs_py.runtime import stop_processes
+
+        stop_processes([proc for _, proc in self.procs], timeout_s=15.0, sig=signal.SIGINT)
 
     def logs(self) -> str:
         return "\n".join(f"--- {p.name}\n{p.read_text()[-3000:]}" for p in sorted(self.log_dir.glob("*.log")))

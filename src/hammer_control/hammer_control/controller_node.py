@@ -43,7 +43,6 @@ _COUNTERS = ("states", "states_refused", "commands", "references_accepted",
              "references_accepted_forging", "references_refused",
              "references_refused_not_armed", "parameters_refused", "watchdog_trips", "estops",
              "arm_refused", "control_errors", "safe_reverse_commands")
-_WINDOW_NAMES = {ReferenceWindow.TRACKING: "tracking", ReferenceWindow.FORGING: "forging"}
 
 
 def _clamp(value, bounds):
@@ -105,10 +104,12 @@ class ControllerNode(Node):
     def _safe_command_ma(self, servo_position_m):
         """The safe states' command (safe_valve.py): full reverse while the strike edge may
         be open, else the safe current."""
-        current = safe_valve_current_ma(servo_position_m, self.safe_valve)
-        if current == reverse_current_ma(self.safe_valve):
+        return self._counted_safe(safe_valve_current_ma(servo_position_m, self.safe_valve))
+
+    def _counted_safe(self, current_ma):
+        if current_ma == reverse_current_ma(self.safe_valve):
             self.report.count("safe_reverse_commands")
-        return current
+        return current_ma
 
     def _refuse(self, counter, reason):
         self.report.count(counter)
@@ -130,7 +131,7 @@ class ControllerNode(Node):
         r.values["mode"] = self.core.mode
         # The valve window of the last control step; none in a safe state.
         if mode == ARMED:
-            r.values["window"] = _WINDOW_NAMES[self.core.window]
+            r.values["window"] = ReferenceWindow.NAMES[self.core.window]
             r.values["servo_limit_m"] = f"{self.core.servo_limit_m(self.core.window):.4f}"
         else:
             r.values["window"] = "none"
@@ -256,9 +257,7 @@ class ControllerNode(Node):
                 self._publish_blind(current)
 
     def _publish_blind(self, current_ma):
-        if current_ma == reverse_current_ma(self.safe_valve):
-            self.report.count("safe_reverse_commands")
-        self._publish(current_ma, None)
+        self._publish(self._counted_safe(current_ma), None)
 
     # ------------------------------------------------------------------ reference
     def _on_reference(self, msg):

@@ -53,6 +53,7 @@ class ReferenceWindow:
     TRACKING = ""
     FORGING = "forging"
     ALL = (TRACKING, FORGING)
+    NAMES = {TRACKING: "tracking", FORGING: "forging"}  # as /diagnostics reports them
 
 
 class Topics:

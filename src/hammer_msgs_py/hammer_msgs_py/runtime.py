@@ -244,6 +244,23 @@ def spin_until(executor, predicate: Callable[[], bool], timeout_s: float,
     return True
 
 
+def stop_processes(procs, timeout_s: float = 15.0, sig: int | None = None) -> None:
+    """End child processes whatever state they are in: ``sig`` (SIGTERM by default) to every
+    one still running, in order, then up to ``timeout_s`` each to exit, then SIGKILL."""
+    import signal
+    import subprocess
+
+    for proc in procs:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGTERM if sig is None else sig)
+    for proc in procs:
+        try:
+            proc.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
 def close_node(node) -> None:
     """The node's own ``close()`` if it has one (bags, timers), then destroy it, even if close fails."""
     close = getattr(node, "close", None)

@@ -17,15 +17,17 @@ from rclpy.executors import ExternalShutdownException
 
 from hammer_msgs_py.runtime import (CONTROL_PATH_RT_PRIORITY, CPU_AFFINITY_ENV, RT_PRIORITY_ENV,
                                     apply_cpu_affinity, close_nodes, enter_realtime, init_ros,
-                                    make_executor, realtime_priority_setting)
+                                    make_executor, realtime_priority_setting, stop_processes)
+
+from hammer_msgs_py.params_plant_sim import PLANT_SIM_PARAMS
 
 from .experiments import ControllerSetup
 from .runner import build_graph
 
 PLANNER_MODULE = "hammer_control.planner.planner_node"
 PLANNER_STOP_TIMEOUT_S = 10.0
-# The billet the cell forges (plant_sim's default too).
-CELL_WORKPIECE_HEIGHT_M = 0.18
+# The billet the cell forges: plant_sim's own default.
+CELL_WORKPIECE_HEIGHT_M = next(p.default for p in PLANT_SIM_PARAMS if p.name == "initial_workpiece_height_m")
 
 HOW_TO_DRIVE = """\
 cell (realtime): plant_sim, sensor_driver, controller ({mode}) in this process; planner in process {planner_pid}.
@@ -56,16 +58,6 @@ def start_planner(argv) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, "-m", PLANNER_MODULE, *ros_arguments(argv)], env=env)
 
 
-def stop_process(proc: subprocess.Popen, timeout_s: float = PLANNER_STOP_TIMEOUT_S) -> None:
-    if proc.poll() is None:
-        proc.terminate()
-        try:
-            proc.wait(timeout=timeout_s)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-
-
 def run_realtime(argv, *, sample_rate_hz: float = 250.0, mode: str = "fuzzy_pid",
                  bag_path=None) -> int:
     planner = start_planner(argv)  # before this process takes its CPUs and priority
@@ -86,11 +78,11 @@ def run_realtime(argv, *, sample_rate_hz: float = 250.0, mode: str = "fuzzy_pid"
                                 with_planner=False)
             for node in nodes:
                 executor.add_node(node)
-            if not enter_realtime(priority) and priority > 0:
-                nodes[0].get_logger().warning(f"SCHED_FIFO priority {priority} not permitted here: "
-                                              "normal scheduling (run as root or with CAP_SYS_NICE)")
-            print(HOW_TO_DRIVE.format(mode=mode, planner_pid=planner.pid), flush=True)
             logger = nodes[0].get_logger()
+            if not enter_realtime(priority) and priority > 0:
+                logger.warning(f"SCHED_FIFO priority {priority} not permitted here: "
+                               "normal scheduling (run as root or with CAP_SYS_NICE)")
+            print(HOW_TO_DRIVE.format(mode=mode, planner_pid=planner.pid), flush=True)
             planner_reported = False
             while rclpy.ok() and not stop.requested:
                 executor.spin_once(timeout_sec=0.1)
@@ -104,5 +96,5 @@ def run_realtime(argv, *, sample_rate_hz: float = 250.0, mode: str = "fuzzy_pid"
             close_nodes(executor, nodes)
             rclpy.try_shutdown()
     finally:
-        stop_process(planner)
+        stop_processes([planner], timeout_s=PLANNER_STOP_TIMEOUT_S)
     return 0

@@ -37,13 +37,11 @@ from hammer_plant.params import PlantParams, with_changes
 from ..results_dir import latest_results_dir
 from .calibration import fit_energy_model, measured_from_records, save_calibration
 from .closed_loop import ClosedLoop, run_program
-from .energy_model import invert_energy
 from .errors import RequestRefused
-from .trajectories import cycle_busy_time_s
-from .trajectories import max_rate_per_min as _max_rate_for_cycle
 from .learning import DeformationLearner
 from .pass_schedule import load_pass_schedule
 from .programs import BlowProgram, ContinuousBlows, ForgeToPass, PassSchedule, PlannerConfig, SingleBlow
+from .settings import fastest_rate_per_min
 
 def _repository_root() -> Path:
     """The source checkout this module lives in, else the working directory (installed)."""
@@ -109,10 +107,7 @@ def energy_accuracy(config: PlannerConfig, plant: PlantParams, levels=LEVELS) ->
 
 def max_rate_per_min(config: PlannerConfig, energy_j: float) -> float:
     """The fastest continuous rate the planner accepts for blows of ``energy_j`` on the billet."""
-    setpoint = invert_energy(config.model, energy_j, BILLET_HEIGHT_M, config.strike, config.supply_pressure_pa)
-    busy = cycle_busy_time_s(setpoint.lift_height_m, setpoint.lift_height_m, BILLET_HEIGHT_M,
-                             setpoint.prediction.fall_time_s, config.cycle, setpoint.lift_height_m)
-    return _max_rate_for_cycle(busy)
+    return fastest_rate_per_min(config, energy_j, BILLET_HEIGHT_M)
 
 
 RATE_LEVELS = (0.2, 0.4, 0.8)  # fractions of the maximum blow energy

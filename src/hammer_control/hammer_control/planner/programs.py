@@ -116,6 +116,14 @@ class PlannerConfig:
         return min_energy_j(self.model, workpiece_height_m, self.strike, self.supply_pressure_pa)
 
 
+def continuous_busy_time_s(setpoint: StrikeSetpoint, cycle: CycleLimits) -> float:
+    """The closed loop's shortest cycle for continuous blows from ``setpoint``: each blow
+    lifts from and returns to the setpoint's lift height (``cycle_busy_time_s``)."""
+    lift = setpoint.lift_height_m
+    return cycle_busy_time_s(lift, lift, setpoint.workpiece_height_m, setpoint.prediction.fall_time_s,
+                             cycle, lift)
+
+
 # ---------------------------------------------------------------- energy policies
 
 
@@ -437,11 +445,7 @@ class BlowProgram:
             return ProgramEvent(finished=True, message=self.message)
         rate = self.policy.rate_per_min
         if rate is not None:
-            setpoint = self._next[1]
-            busy = cycle_busy_time_s(setpoint.lift_height_m, setpoint.lift_height_m,
-                                     self.workpiece_height_m, setpoint.prediction.fall_time_s,
-                                     self.config.cycle, setpoint.lift_height_m)
-            self._period_s = check_blow_rate(rate, busy)
+            self._period_s = check_blow_rate(rate, continuous_busy_time_s(self._next[1], self.config.cycle))
         return self._start_cycle(sample.time_s, sample.reference_position_m)
 
     def abort(self, reason: str) -> ProgramEvent:

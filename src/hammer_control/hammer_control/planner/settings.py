@@ -14,8 +14,8 @@ from .errors import RequestRefused
 from .learning import DeformationLearner, EnergyLearner, LiftOffsetLearner
 from .pass_schedule import load_pass_schedule
 from .programs import (BlowProgram, ContinuousBlows, EnergyPolicy, ForgeToPass, PassSchedule,
-                       PlannerConfig, SingleBlow)
-from .trajectories import CycleLimits, check_blow_rate, cycle_busy_time_s, max_rate_per_min
+                       PlannerConfig, SingleBlow, continuous_busy_time_s)
+from .trajectories import CycleLimits, check_blow_rate, max_rate_per_min
 
 ENERGY_PROGRAMS = ("single", "continuous")
 
@@ -63,20 +63,19 @@ def check_request(values: Mapping[str, Any], config: PlannerConfig) -> None:
     policy.check(config, workpiece)
     if values["program"] == "continuous":
         check_blow_rate(float(values["blow_rate_per_min"]),
-                        continuous_busy_time_s(config, float(values["energy_j"]), workpiece))
+                        continuous_busy_time_s(_setpoint(config, float(values["energy_j"]), workpiece),
+                                               config.cycle))
 
 
-def continuous_busy_time_s(config: PlannerConfig, energy_j: float, workpiece_height_m: float) -> float:
-    """The closed loop's shortest cycle for continuous blows of ``energy_j`` on this workpiece."""
-    setpoint = invert_energy(config.model, energy_j, workpiece_height_m, config.strike,
-                             config.supply_pressure_pa)
-    return cycle_busy_time_s(setpoint.lift_height_m, setpoint.lift_height_m, workpiece_height_m,
-                             setpoint.prediction.fall_time_s, config.cycle, setpoint.lift_height_m)
+def _setpoint(config: PlannerConfig, energy_j: float, workpiece_height_m: float):
+    return invert_energy(config.model, energy_j, workpiece_height_m, config.strike,
+                         config.supply_pressure_pa)
 
 
 def fastest_rate_per_min(config: PlannerConfig, energy_j: float, workpiece_height_m: float) -> float:
     """The fastest continuous blow rate the rate check accepts at ``energy_j``."""
-    return max_rate_per_min(continuous_busy_time_s(config, energy_j, workpiece_height_m))
+    return max_rate_per_min(continuous_busy_time_s(_setpoint(config, energy_j, workpiece_height_m),
+                                                   config.cycle))
 
 
 def build_program(values: Mapping[str, Any], config: PlannerConfig,

@@ -5,7 +5,8 @@ control path where permitted, no CPU affinity), arms it, holds for a while (the 
 then runs the planner's continuous program at the default blow energy and the fastest rate
 the planner accepts, for 60 s.  The controller reports the longest gap between two state
 messages since it was armed (``max_state_gap_ms`` in its /diagnostics), and its watchdog
-trips; the figures are those of the strike phase, beside the hold phase's (30 s armed, no
+trips, and the longest gap between two of its watchdog ticks (its own pauses, which the
+watchdog forgives for one timeout: docs/CONTROL.md); the figures are those of the strike phase, beside the hold phase's (30 s armed, no
 program: what this machine's scheduling gives the loop with nothing planned) and their ratio.
 """
 from __future__ import annotations
@@ -32,6 +33,8 @@ def _phase_figures(client, nodes, trips_before: int = 0) -> dict:
     counters = client.fresh_counters(nodes.CONTROLLER)
     trips = int(counters.get("watchdog_trips", -1))
     return {"max_sample_gap_ms": float(counters.get("max_state_gap_ms", "nan")),
+            "max_tick_gap_ms": float(counters.get("max_tick_gap_ms", "nan")),
+            "watchdog_deferrals": int(counters.get("watchdog_deferrals", -1)),
             "watchdog_trips": trips - trips_before, "trips_total": trips,
             "armed_at_end": counters.get("safety") == "armed"}
 
@@ -102,7 +105,10 @@ def bench_cell_strike() -> dict:
             "watchdog_trips": strikes["watchdog_trips"],
             "max_sample_gap_ms": strikes["max_sample_gap_ms"],
             "max_sample_gap_periods": round(strikes["max_sample_gap_ms"] / SAMPLE_PERIOD_MS, 2),
+            "max_watchdog_tick_gap_ms": strikes["max_tick_gap_ms"],
+            "watchdog_deferrals": strikes["watchdog_deferrals"],
             "hold_max_sample_gap_ms": hold["max_sample_gap_ms"],
+            "hold_max_watchdog_tick_gap_ms": hold["max_tick_gap_ms"],
             "armed_at_end": strikes["armed_at_end"],
             "hold_watchdog_trips": hold["watchdog_trips"],
             "hold_armed_at_end": hold["armed_at_end"],

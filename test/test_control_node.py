@@ -349,3 +349,37 @@ def test_reference_with_another_frame_id_refused_and_counted(h):
     assert h.ctrl.report.counters["references_refused"] == 1
     assert "frame_id" in h.ctrl.last_refusal and "forging" in h.ctrl.last_refusal
     assert h.send_state(ram_m=0.6) == pytest.approx(0.0, abs=1e-9)   # still holding here
+
+
+def test_on_wall_time_a_pause_of_the_controller_itself_is_not_a_stale_sensor(ros_context):
+    """The host took the CPU from the controller for longer than the timeout: the ticks of
+    the next timeout after it do not judge (the states and the samples behind them wait in
+    queues); after that a state keeps it armed, and a real loss still trips."""
+    import time
+
+    ctrl = ControllerNode(context=ros_context)  # wall time, not spun: callbacks called here
+    timeout_s = ctrl.safety.state_timeout_s
+
+    def state():
+        ctrl._on_state(HammerState(time.time(), 0.6, 0.0, 0.0, 0.0).to_bytes())
+
+    state()
+    assert ctrl._on_arm(SetBool.Request(data=True), SetBool.Response()).success
+    ctrl._on_watchdog_timer()                 # a tick on time: fresh state, nothing happens
+    time.sleep(2.5 * timeout_s)               # the controller paused
+    ctrl._on_watchdog_timer()
+    assert ctrl.safety.armed and ctrl.report.counters["watchdog_deferrals"] == 1
+    ctrl._on_watchdog_timer()                 # still within the grace: the chain catches up
+    assert ctrl.safety.armed
+    state()                                   # the state that waited in the queue
+    time.sleep(0.6 * timeout_s)
+    ctrl._on_watchdog_timer()
+    assert ctrl.safety.armed
+    # A real loss: no state, the ticks on time: it trips (a hiccup of this test's own
+    # only lengthens the grace, never forgives the loss).
+    deadline = time.monotonic() + 2.0
+    while ctrl.safety.armed and time.monotonic() < deadline:
+        time.sleep(0.6 * timeout_s)
+        ctrl._on_watchdog_timer()
+    assert ctrl.safety.mode == "stale" and ctrl.report.counters["watchdog_trips"] == 1
+    ctrl.destroy_node()

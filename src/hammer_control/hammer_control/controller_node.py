@@ -42,7 +42,7 @@ _SAFE_VALVE_PARAMS = ("valve_limit_ma", "strike_edge_closed_below_m", "pilot_rev
 _COUNTERS = ("states", "states_refused", "commands", "references_accepted",
              "references_accepted_forging", "references_refused",
              "references_refused_not_armed", "parameters_refused", "watchdog_trips", "estops",
-             "arm_refused", "control_errors", "safe_reverse_commands")
+             "arm_refused", "control_errors", "safe_reverse_commands", "watchdog_deferrals")
 
 
 def _clamp(value, bounds):
@@ -71,6 +71,9 @@ class ControllerNode(Node):
         self.last_state = None
         self._last_state_arrival_s = None
         self.max_state_gap_s = 0.0
+        self._last_tick_s = None    # wall time of the last watchdog tick
+        self._grace_until_s = -1.0  # ... and until when a pause of its own is forgiven
+        self.max_tick_gap_s = 0.0
         self.last_command_ma = SAFE_VALVE_CURRENT_MA
         self._mode_index = {m: i for i, m in enumerate(CONTROLLER_MODES)}
 
@@ -140,6 +143,8 @@ class ControllerNode(Node):
         # Wall time between two state messages arriving, while armed, since the last arm:
         # how far the control loop was from its sample period (a realtime figure).
         r.values["max_state_gap_ms"] = f"{1e3 * self.max_state_gap_s:.2f}"
+        # ... and between two watchdog ticks: the controller's own longest pause.
+        r.values["max_tick_gap_ms"] = f"{1e3 * self.max_tick_gap_s:.2f}"
         return [r]
 
     # ------------------------------------------------------------------ parameters
@@ -235,8 +240,29 @@ class ControllerNode(Node):
                   1.0 if self.safety.mode == ESTOP else 0.0)
         self._status_pub.publish(ControllerStatus.pack_unchecked(values))
 
+    def _in_pause_grace(self):
+        """True while the sensor chain is given one state timeout to catch up after a pause
+        of the controller's own: a tick more than the timeout after the previous one on the
+        wall clock means the controller itself was not running (the host took its CPU, or
+        its thread was blocked). The states of that time, and the samples that produce them,
+        wait in queues behind this tick, so their age says nothing about the sensor chain.
+        A real loss is then seen at most one timeout later. On simulated time the ticks
+        follow /clock, and every tick judges."""
+        tick_s = time.monotonic()
+        last_s, self._last_tick_s = self._last_tick_s, tick_s
+        if last_s is None or self.get_clock().ros_time_is_active:
+            return False
+        gap_s = tick_s - last_s
+        self.max_tick_gap_s = max(self.max_tick_gap_s, gap_s)
+        if gap_s > self.safety.state_timeout_s:
+            self._grace_until_s = tick_s + self.safety.state_timeout_s
+            self.report.count("watchdog_deferrals")
+        return tick_s < self._grace_until_s
+
     def _on_watchdog_timer(self):
         now = self._now_s()
+        if self._in_pause_grace():
+            return
         if self.safety.check(now):
             self._refuse("watchdog_trips", self.safety.reason)
             self.reference.clear()
@@ -299,7 +325,7 @@ class ControllerNode(Node):
             ok, message = self.safety.arm(True, self._now_s())
             if ok:
                 self._hold_here()
-                self.max_state_gap_s = 0.0
+                self.max_state_gap_s = self.max_tick_gap_s = 0.0
             else:
                 self._refuse("arm_refused", f"arm refused: {message}")
         else:

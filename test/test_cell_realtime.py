@@ -52,7 +52,7 @@ def wait_until_up(client: CellClient) -> None:
     client.wait(lambda: False, 2.0)
 
 
-def strike_and_blow_on(client: CellClient, processes: Processes) -> None:
+def strike_and_blow_on(client: CellClient, processes: Processes, first_blow_rel: float = 0.05) -> None:
     wait_until_up(client)
     ok, message = client.arm(timeout_s=60.0)
     assert ok, message
@@ -61,7 +61,7 @@ def strike_and_blow_on(client: CellClient, processes: Processes) -> None:
     assert client.wait(lambda: len(client.blows) == 1, 20.0), client.diagnostics.get(Nodes.PLANNER)
     blow = client.blows[0]
     assert blow.requested_energy_j == SINGLE_ENERGY_J
-    assert blow.delivered_energy_j == pytest.approx(SINGLE_ENERGY_J, rel=0.05)
+    assert blow.delivered_energy_j == pytest.approx(SINGLE_ENERGY_J, rel=first_blow_rel)
     assert blow.workpiece_height_m < 0.18  # it landed on the billet and deformed it
 
     assert client.wait(lambda: planner_idle(client), 10.0)
@@ -76,6 +76,9 @@ def strike_and_blow_on(client: CellClient, processes: Processes) -> None:
         (len(client.blows), client.counters(Nodes.PLANNER))
     energies = [b.delivered_energy_j for b in client.blows[1:]]
     assert all(e > 0.5 * CONTINUOUS_ENERGY_J for e in energies), energies
+    # Blow to blow they scatter by several per cent on the wall clock (5250-6441 J seen);
+    # the learning holds their mean on the request.
+    assert sum(energies) / len(energies) == pytest.approx(CONTINUOUS_ENERGY_J, rel=0.05), energies
 
     controller = client.fresh_counters(Nodes.CONTROLLER)
     assert controller["watchdog_trips"] == "0", controller
@@ -102,7 +105,9 @@ def test_nodes_in_separate_processes_strike_with_their_defaults(processes, clien
     processes.ros2_run("hammer_control", "controller", "--ros-args", "-p", "mode:=fuzzy_pid",
                        "-p", "state_timeout_s:=0.1")
     processes.ros2_run("hammer_control", "planner")
-    strike_and_blow_on(client, processes)
+    # The first blow, before any learning, across three DDS hops whose latency varies from
+    # sample to sample: 11136-11989 J for 12 kJ in five runs (within 5 % in one process).
+    strike_and_blow_on(client, processes, first_blow_rel=0.10)
 
 
 def cellctl(client: CellClient, *args: str) -> str:

@@ -98,6 +98,8 @@ def test_strike_without_state_is_refused(cell, executor):
     ({"energy_j": 60e3}, "stroke and pressure allow"),
     ({"energy_j": math.nan}, "finite"),
     ({"blow_rate_per_min": 90.0}, "above maximum"),
+    ({"controller_status_timeout_s": 0.0}, "below minimum"),
+    ({"controller_status_timeout_s": math.inf}, "finite"),
     ({"program": "continuous", "energy_j": 30e3, "blow_rate_per_min": 75.0}, "at most"),
     ({"program": "continuous", "energy_j": 12e3, "blow_rate_per_min": 50.0}, "closed loop"),
     ({"tracking_full_m": 0.05}, "tracking_full_m"),
@@ -355,3 +357,15 @@ def test_references_from_a_measurement_above_the_top_stop_stay_in_the_contract(c
     assert spin_until(executor, lambda: len(probe.references) == 1)
     assert planner.report.counters["publish_errors"] == 0
     assert probe.references[0].positions_m[0] == 1.0
+
+
+def test_a_corrupt_controller_status_is_refused_counted_and_ignored(cell, executor):
+    planner, probe = cell()
+    feed(executor, planner, probe, 0.004, 1.0, 0.0)
+    bad = controller_status(0.008, 1.0, True).to_msg()
+    bad.data[0] = float("nan")  # sample_time_s
+    probe.status_pub.publish(bad)
+    assert spin_until(executor, lambda: planner.report.counters["statuses_refused"] == 1)
+    assert "controller status refused" in planner.last_refusal
+    assert planner.controller.status_time_s == pytest.approx(0.004)  # the good one stands
+    assert call_service(executor, probe.strike, Trigger.Request()).success

@@ -1,17 +1,19 @@
-"""Realtime mode with every node in its own process: sample-to-command latency.
+"""Realtime mode across processes: sample-to-command latency, in both layouts.
 
 plant_sim (realtime), sensor_driver and controller run as separate processes over DDS for
-60 s at 250 Hz and 60 s at 1 kHz.  The plant measures, for every A/D sample it publishes,
+60 s at 250 Hz and 60 s at 1 kHz ("realtime_250hz", "realtime_1khz"); then the composed
+layout, plant_sim and the control stack (driver and controller in one process, the state
+handed over in-process) for as long ("realtime_250hz_composed", "realtime_1khz_composed").  The plant measures, for every A/D sample it publishes,
 the wall time until the valve command that answers it, and counts a deadline miss when the
 next sample is due before the answer arrived (hammer_plant.latency).  Each process runs
 under SCHED_FIFO where the machine allows it (HAMMER_RT_PRIORITY), with the garbage
 collector's start-up objects frozen, all three on one CPU (HAMMER_CPU_AFFINITY, by default
 the last one).
 
-Before each, the same three-process ring with no work in it runs for as long on the same CPU
-(bench/realtime_floor.py), once over UNIX sockets ("floor_socket": what the machine itself
-allows) and once over rclpy and Fast DDS ("floor_ros": what the middleware adds); their
-figures stand beside ours.
+Before each, a ring of as many processes with no work in it (three, or two for the composed
+layout) runs for as long on the same CPU (bench/realtime_floor.py), once over UNIX sockets
+("floor_socket": what the machine itself allows) and once over rclpy and Fast DDS
+("floor_ros": what the middleware adds); their figures stand beside ours.
 """
 from __future__ import annotations
 
@@ -42,18 +44,29 @@ def _is_fifo(pid: int) -> bool:
         return False
 
 
-def _run(rate_hz: float, domain: int) -> dict:
+LAYOUTS = {"separate": 3, "composed": 2}  # layout: processes on the loop
+
+
+def _control_processes(layout: str, period: float, env: dict) -> list:
+    if layout == "composed":
+        return [subprocess.Popen([sys.executable, "-m", "hammer_control.control_stack", "--ros-args",
+                                  "-p", "controller:mode:=fuzzy_pid", "-p", f"controller:dt_s:={period}"],
+                                 env=env)]
+    return [
+        subprocess.Popen([sys.executable, "-m", "hammer_sensors.driver_node", "--ros-args"], env=env),
+        subprocess.Popen([sys.executable, "-m", "hammer_control.controller_node", "--ros-args",
+                          "-p", "mode:=fuzzy_pid", "-p", f"dt_s:={period}"], env=env),
+    ]
+
+
+def _run(rate_hz: float, domain: int, layout: str = "separate") -> dict:
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(map(str, SRC)), ROS_DOMAIN_ID=str(domain),
                ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", HAMMER_RT_PRIORITY=RT_PRIORITY,
                HAMMER_CPU_AFFINITY=CPU_AFFINITY)
     with tempfile.TemporaryDirectory() as tmp:
         report = Path(tmp) / "latency.json"
         period = 1.0 / rate_hz
-        procs = [
-            subprocess.Popen([sys.executable, "-m", "hammer_sensors.driver_node", "--ros-args"], env=env),
-            subprocess.Popen([sys.executable, "-m", "hammer_control.controller_node", "--ros-args",
-                              "-p", "mode:=fuzzy_pid", "-p", f"dt_s:={period}"], env=env),
-        ]
+        procs = _control_processes(layout, period, env)
         time.sleep(3.0)  # the controller and driver are up before the plant starts sampling
         plant = subprocess.Popen(
             [sys.executable, "-m", "hammer_plant.plant_node", "--ros-args", "-p", "mode:=realtime",
@@ -70,6 +83,8 @@ def _run(rate_hz: float, domain: int) -> dict:
             raise RuntimeError(f"plant_sim wrote no latency report at {rate_hz} Hz")
         data = json.loads(report.read_text())
     data["rate_hz"] = rate_hz
+    data["layout"] = layout
+    data["processes"] = LAYOUTS[layout]
     data["processes_under_sched_fifo"] = fifo
     data["duration_s"] = DURATION_S
     data["rt_priority"] = int(RT_PRIORITY)
@@ -77,24 +92,28 @@ def _run(rate_hz: float, domain: int) -> dict:
     return data
 
 
-def _with_floors(rate_hz: float, domain: int) -> dict:
+def _with_floors(rate_hz: float, domain: int, layout: str = "separate") -> dict:
     from realtime_floor import measure
 
     keys = ("samples", "latency_p50_ms", "latency_p99_ms", "latency_max_ms", "deadline_misses")
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     floors = {transport: measure(rate_hz, DURATION_S, priority=int(RT_PRIORITY), cpus=CPU_AFFINITY,
-                                 transport=transport, env=env)
+                                 transport=transport, env=env, processes=LAYOUTS[layout])
               for transport in ("socket", "ros")}
-    data = _run(rate_hz, domain)
+    data = _run(rate_hz, domain, layout)
     data["floor_socket"] = {k: floors["socket"][k] for k in keys}
     data["floor_ros"] = {k: floors["ros"][k] for k in keys}
     return data
 
 
 def bench_realtime() -> dict:
-    base = 100 + os.getpid() % 100  # a domain of its own, away from the tests' 10-99
-    return {"realtime_250hz": _with_floors(250.0, base % 230),
-            "realtime_1khz": _with_floors(1000.0, (base + 1) % 230)}
+    base = 100 + os.getpid() % 100  # domains of its own, away from the tests' 10-99
+    out = {}
+    for i, (rate_hz, name) in enumerate(((250.0, "250hz"), (1000.0, "1khz"))):
+        for j, layout in enumerate(LAYOUTS):
+            suffix = "" if layout == "separate" else f"_{layout}"
+            out[f"realtime_{name}{suffix}"] = _with_floors(rate_hz, (base + 2 * i + j) % 230, layout)
+    return out
 
 
 if __name__ == "__main__":

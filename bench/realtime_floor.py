@@ -1,9 +1,10 @@
-"""What this machine allows a three-process loop with no work in it: the realtime floors.
+"""What this machine allows a loop of processes with no work in it: the realtime floors.
 
 Three Python processes pass each sample round a ring, as plant, driver and controller do:
 the "plant" sends a sample every period, the "driver" and the "controller" forward it, and
 the plant times the answer with the same bookkeeping as plant_sim (hammer_plant.latency).
-No work is done per sample.  Two rings:
+With ``processes=2`` the ring is plant and control stack (driver and controller composed):
+the "controller" answers the plant directly.  No work is done per sample.  Two rings:
 
 * ``socket``: UNIX datagram sockets, no ROS: the operating system and the virtual machine
   (scheduling, wake-ups, CPU time taken by the host).
@@ -30,7 +31,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 for _package in ("hammer_msgs_py", "hammer_plant"):  # the latency bookkeeping and the QoS
     sys.path.insert(0, str(ROOT / "src" / _package))
-ROLES = ("plant", "driver", "controller")
+RINGS = {3: ("plant", "driver", "controller"), 2: ("plant", "controller")}
 
 
 def _realtime(priority: int) -> bool:
@@ -62,7 +63,8 @@ def _forward(directory: Path, role: str, to: str, stop_after_s: float) -> None:
             pass
 
 
-def _plant(directory: Path, rate_hz: float, duration_s: float, warmup_s: float) -> dict:
+def _plant(directory: Path, rate_hz: float, duration_s: float, warmup_s: float,
+           first: str = "driver") -> dict:
     from hammer_plant.latency import LatencyMonitor
 
     period = 1.0 / rate_hz
@@ -86,7 +88,7 @@ def _plant(directory: Path, rate_hz: float, duration_s: float, warmup_s: float) 
             if now >= measure_from:
                 monitor.sample_published(time.perf_counter())
             try:
-                sock.sendto(b"s", str(directory / "driver"))
+                sock.sendto(b"s", str(directory / first))
             except OSError:  # the driver's queue is full (it was descheduled): a lost sample
                 pass
             continue
@@ -100,11 +102,19 @@ def _plant(directory: Path, rate_hz: float, duration_s: float, warmup_s: float) 
     return monitor.summary().as_dict()
 
 
-_RING_TOPICS = {"plant": ("floor_sample", "floor_answer"), "driver": ("floor_state", "floor_sample"),
-                "controller": ("floor_answer", "floor_state")}  # role: (publishes, subscribes)
+# role: (publishes, subscribes), per ring size
+_RING_TOPICS = {3: {"plant": ("floor_sample", "floor_answer"), "driver": ("floor_state", "floor_sample"),
+                    "controller": ("floor_answer", "floor_state")},
+                2: {"plant": ("floor_sample", "floor_answer"), "controller": ("floor_answer", "floor_sample")}}
 
 
-def _ros_role(role: str, rate_hz: float, duration_s: float, warmup_s: float, realtime) -> dict | None:
+def _next_role(role: str, processes: int) -> str:
+    ring = RINGS[processes]
+    return ring[(ring.index(role) + 1) % len(ring)]
+
+
+def _ros_role(role: str, rate_hz: float, duration_s: float, warmup_s: float, realtime,
+              processes: int = 3) -> dict | None:
     import rclpy
     from rclpy.clock import Clock, ClockType
     from rclpy.experimental import EventsExecutor
@@ -119,7 +129,7 @@ def _ros_role(role: str, rate_hz: float, duration_s: float, warmup_s: float, rea
     node = Node(f"floor_{role}")
     executor = EventsExecutor()
     executor.add_node(node)
-    out_topic, in_topic = _RING_TOPICS[role]
+    out_topic, in_topic = _RING_TOPICS[processes][role]
     pub = node.create_publisher(Float64, out_topic, SAMPLE_QOS)
     monitor = LatencyMonitor(1.0 / rate_hz)
     if role == "plant":
@@ -152,12 +162,16 @@ def _ros_role(role: str, rate_hz: float, duration_s: float, warmup_s: float, rea
 
 
 def measure(rate_hz: float, duration_s: float, warmup_s: float = 3.0, priority: int = 50,
-            cpus: str = "", transport: str = "socket", env: dict | None = None) -> dict:
+            cpus: str = "", transport: str = "socket", env: dict | None = None,
+            processes: int = 3) -> dict:
     """Run the ring for ``duration_s`` (the first ``warmup_s`` not counted) under SCHED_FIFO
     at ``priority``, on the CPUs ``cpus`` ("1", "0,1"; "" = anywhere); the summary.
-    ``transport`` is "socket" or "ros" (``env``: the processes' environment, for ROS)."""
+    ``transport`` is "socket" or "ros" (``env``: the processes' environment, for ROS);
+    ``processes`` 3 (plant, driver, controller) or 2 (plant, control stack)."""
     if transport not in ("socket", "ros"):
         raise ValueError(f"transport {transport!r}: expected 'socket' or 'ros'")
+    if processes not in RINGS:
+        raise ValueError(f"processes={processes}: expected one of {sorted(RINGS)}")
     if not duration_s > warmup_s >= 0.0:
         raise ValueError(f"duration_s={duration_s} must exceed warmup_s={warmup_s} (>= 0)")
     from procs import stop_all
@@ -165,9 +179,9 @@ def measure(rate_hz: float, duration_s: float, warmup_s: float = 3.0, priority: 
     with tempfile.TemporaryDirectory() as tmp:
         procs = [subprocess.Popen([sys.executable, __file__, "--role", role, tmp, str(rate_hz),
                                    str(duration_s), str(warmup_s), str(priority), cpus or "-",
-                                   transport],
+                                   transport, str(processes)],
                                   env=env,
-                                  stdout=subprocess.PIPE, text=True) for role in reversed(ROLES)]
+                                  stdout=subprocess.PIPE, text=True) for role in reversed(RINGS[processes])]
         procs.reverse()  # the forwarders start first, the plant last
         try:
             out, _ = procs[0].communicate(timeout=duration_s + 60)
@@ -177,19 +191,21 @@ def measure(rate_hz: float, duration_s: float, warmup_s: float = 3.0, priority: 
     result["rate_hz"] = rate_hz
     result["duration_s"] = duration_s
     result["transport"] = transport
+    result["processes"] = processes
     return result
 
 
 def _main(argv: list[str]) -> int:
     if argv and argv[0] == "--role":
-        role, directory, rate, duration, warmup, priority, cpus, transport = argv[1:9]
+        role, directory, rate, duration, warmup, priority, cpus, transport, processes = argv[1:10]
+        processes = int(processes)
         from hammer_msgs_py.runtime import apply_cpu_affinity
 
         apply_cpu_affinity("" if cpus == "-" else cpus)  # before rclpy: its threads inherit it
         if transport == "ros":
             fifo = []
             summary = _ros_role(role, float(rate), float(duration), float(warmup),
-                                lambda: fifo.append(_realtime(int(priority))))
+                                lambda: fifo.append(_realtime(int(priority))), processes)
             if summary is not None:
                 summary["under_sched_fifo"] = bool(fifo and fifo[0])
                 print(json.dumps(summary))
@@ -197,12 +213,12 @@ def _main(argv: list[str]) -> int:
         fifo = _realtime(int(priority))
         directory = Path(directory)
         if role == "plant":
-            summary = _plant(directory, float(rate), float(duration), float(warmup))
+            summary = _plant(directory, float(rate), float(duration), float(warmup),
+                             first=_next_role("plant", processes))
             summary["under_sched_fifo"] = fifo
             print(json.dumps(summary))
         else:
-            to = "controller" if role == "driver" else "plant"
-            _forward(directory, role, to, float(duration) + 30.0)
+            _forward(directory, role, _next_role(role, processes), float(duration) + 30.0)
         return 0
     if len(argv) not in (3, 4) or argv[0] not in ("socket", "ros"):
         print(__doc__)

@@ -110,6 +110,20 @@ def test_nodes_in_separate_processes_strike_with_their_defaults(processes, clien
     strike_and_blow_on(client, processes, first_blow_rel=0.10)
 
 
+@pytest.mark.slow
+def test_plant_and_control_stack_in_two_processes_strike(processes, client):
+    """The composed layout of docs/ARCHITECTURE.md: plant_sim in one process, sensor_driver
+    and controller composed in another (`ros2 run hammer_control control_stack`), the
+    planner in a third, on their defaults but the watchdog's: each sample still crosses two
+    processes (the A/D frame and the command, through the middleware's normal-priority
+    threads), and under the suite's load on two cores such a hop has been seen to wait past
+    the 20 ms default (a state 23.9 ms old), as in the separate layout above."""
+    processes.ros2_run("hammer_plant", "plant_sim", "--ros-args", "-p", "mode:=realtime")
+    processes.ros2_run("hammer_control", "control_stack", "--ros-args", "-p", "controller:state_timeout_s:=0.1")
+    processes.ros2_run("hammer_control", "planner")
+    strike_and_blow_on(client, processes)
+
+
 def cellctl(client: CellClient, *args: str) -> str:
     """The README's `cellctl ARGS`, run while this test's node keeps taking messages."""
     proc = subprocess.Popen([executable_path("hammer_control", "cellctl"), *args], env=install_env(),

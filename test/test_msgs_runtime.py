@@ -5,28 +5,25 @@ import gc
 import os
 import subprocess
 import sys
-from dataclasses import dataclass
 
 import pytest
 
 from hammer_msgs_py import runtime
 
 
-@dataclass
-class _Now:
-    nanoseconds: int
+def simulated_clock(now_s: float):
+    """A real rclpy ROS-time clock on simulated time, as use_sim_time makes it, at ``now_s``."""
+    from rclpy.clock import Clock, ClockType
+    from rclpy.time import Time
 
-
-class FakeClock:
-    def __init__(self, now_s: float, simulated: bool) -> None:
-        self.now_s, self.ros_time_is_active = now_s, simulated
-
-    def now(self):
-        return _Now(int(round(self.now_s * 1e9)))
+    clock = Clock(clock_type=ClockType.ROS_TIME)
+    clock._set_ros_time_is_active(True)
+    clock.set_ros_time_override(Time(nanoseconds=int(round(now_s * 1e9)), clock_type=ClockType.ROS_TIME))
+    return clock
 
 
 def test_sample_time_on_simulated_time_is_the_later_of_clock_and_stamp():
-    clock = FakeClock(10.0, simulated=True)
+    clock = simulated_clock(10.0)
     assert runtime.sample_now_s(clock, 10.036) == pytest.approx(10.036)   # clock lags: stamp
     assert runtime.sample_now_s(clock, 9.9) == pytest.approx(10.0)        # old sample: clock
     assert runtime.sample_now_s(clock) == pytest.approx(10.0)
@@ -34,15 +31,21 @@ def test_sample_time_on_simulated_time_is_the_later_of_clock_and_stamp():
 
 def test_a_stamp_far_ahead_of_the_simulated_clock_is_not_the_time():
     # One wrongly stamped sample must not hold the watchdogs off until its time comes.
-    clock = FakeClock(10.0, simulated=True)
+    clock = simulated_clock(10.0)
     assert runtime.sample_now_s(clock, 10.0 + runtime.MAX_STAMP_LEAD_S) == pytest.approx(10.5)
     assert runtime.sample_now_s(clock, 1000.0) == pytest.approx(10.0)
 
 
 def test_sample_time_on_wall_time_ignores_stamps():
     # Another machine's clock ahead of ours must not move our watchdogs.
-    clock = FakeClock(10.0, simulated=False)
-    assert runtime.sample_now_s(clock, 11.0) == pytest.approx(10.0)
+    import time
+
+    from rclpy.clock import Clock, ClockType
+
+    clock = Clock(clock_type=ClockType.ROS_TIME)   # not on simulated time: the system clock
+    before = time.time()
+    now_s = runtime.sample_now_s(clock, before + 0.1)
+    assert before - 1e-3 <= now_s <= time.time() + 1e-3
 
 
 def test_cpu_list_parsed_and_checked():

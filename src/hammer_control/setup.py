@@ -24,7 +24,8 @@ setup(
             'controller = hammer_control.controller_node:main',
             'planner = hammer_control.planner.planner_node:main',
             'cell = hammer_control.cell.main:main',
-            'cellctl = hammer_control.cell.ctl:main'
+            'cellctl = hammer_control.cell.ctl:main',
+            'control_stack = hammer_control.control_stack:main'
         ],
     },
 )

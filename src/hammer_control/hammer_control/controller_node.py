@@ -3,7 +3,8 @@
 Subscribes /hammer/state and /hammer/reference; publishes exactly one valve command
 per state message (lockstep depends on it) and the labelled controller status.
 Services arm (SetBool), estop (Trigger, latched) and reset (Trigger). A timer at the
-sample period on the node clock (sim time in simulation) runs the state watchdog.
+sample period (at most 250 Hz) on the node clock (sim time in simulation) runs the state
+watchdog.
 The control law lives in controllers.py, the reference in reference.py, the safety
 logic in safety.py, the safe states' valve command in safe_valve.py; this module only
 wires them to ROS. A reference's header.frame_id picks its valve window
@@ -45,13 +46,27 @@ _COUNTERS = ("states", "states_refused", "commands", "references_accepted",
              "arm_refused", "control_errors", "safe_reverse_commands", "watchdog_deferrals")
 
 
+# The watchdog's tick: the sample period, but at most 250 ticks a second. At 1 kHz a tick
+# every sample would be a second callback per sample on the control path for a check whose
+# timeout is 20 ms; at 4 ms a trip is seen within 4 ms, as at 250 Hz.
+WATCHDOG_MIN_PERIOD_S = 0.004
+
+
+def watchdog_period_s(dt_s):
+    return max(dt_s, WATCHDOG_MIN_PERIOD_S)
+
+
 def _clamp(value, bounds):
     low, high = bounds
     return min(max(value, low), high)
 
 
 class ControllerNode(Node):
-    def __init__(self, *, context=None, parameter_overrides=None, node_name=Nodes.CONTROLLER):
+    """The controller node. ``state_topic`` false: it takes its states from ``take_state``
+    (the composed control stack's sensor driver, in-process) instead of /hammer/state."""
+
+    def __init__(self, *, context=None, parameter_overrides=None, node_name=Nodes.CONTROLLER,
+                 state_topic=True):
         super().__init__(node_name, context=context, parameter_overrides=parameter_overrides)
         self.report = DiagnosticReport(name=f"{node_name}: ram position controller")
         for counter in _COUNTERS:
@@ -81,13 +96,14 @@ class ControllerNode(Node):
         self._status_pub = self.create_publisher(Float64MultiArray, Topics.CONTROLLER_STATUS,
                                                  SAMPLE_QOS)
         # Serialized in and out on the per-sample topics (hammer_msgs_py.wire).
-        self.create_subscription(JointState, Topics.STATE, self._on_state, SAMPLE_QOS, raw=True)
+        if state_topic:
+            self.create_subscription(JointState, Topics.STATE, self._on_state, SAMPLE_QOS, raw=True)
         self.create_subscription(JointTrajectory, Topics.REFERENCE, self._on_reference,
                                  REFERENCE_QOS)
         self.create_service(SetBool, Services.ARM, self._on_arm)
         self.create_service(Trigger, Services.ESTOP, self._on_estop)
         self.create_service(Trigger, Services.RESET, self._on_reset)
-        self.create_timer(config.dt_s, self._on_watchdog_timer)
+        self.create_timer(watchdog_period_s(config.dt_s), self._on_watchdog_timer)
         self.publish_diagnostics = attach_diagnostics(self, self._reports,
                                                       values["diagnostics_period_s"])
 
@@ -185,6 +201,10 @@ class ControllerNode(Node):
                 current = self._safe_command_ma(self.last_state.servo_position_m)
             self._publish(current, None)
             return
+        self.take_state(state)
+
+    def take_state(self, state: HammerState) -> None:
+        """One checked state: one valve command and one status (the sample)."""
         now = self._now_s(state.sample_time_s)
         self.report.count("states")
         # The gap from a state that came while armed: one long enough to trip the watchdog

@@ -176,10 +176,14 @@ def sample_now_s(clock, stamp_s: float | None = None) -> float:
     ahead (a stamp far in the future must not hold a watchdog off).  On wall time the clock
     alone is the time: a stamp from another machine's clock must not move it.
     """
-    now_s = clock.now().nanoseconds * 1e-9
-    if (stamp_s is not None and now_s < stamp_s <= now_s + MAX_STAMP_LEAD_S
-            and clock.ros_time_is_active):
-        return stamp_s
+    # The clock's handle directly: Clock.now() builds a Time object per call, a measurable
+    # part of a lockstep sample (two calls a sample on the control path).
+    handle = clock.handle
+    with handle:
+        now_s = handle.get_now().nanoseconds * 1e-9
+        if (stamp_s is not None and now_s < stamp_s <= now_s + MAX_STAMP_LEAD_S
+                and handle.get_ros_time_override_is_enabled()):
+            return stamp_s
     return now_s
 
 
@@ -301,7 +305,8 @@ def run_node(make_node: Callable[[argparse.Namespace], object], *, prog: str, de
              control_path: Callable[[object], bool] | None = None) -> int:
     """Parse arguments, start rclpy, spin the node until SIGINT/SIGTERM, shut down cleanly.
 
-    ``make_node(args)`` builds the node after rclpy is initialised.  A node may define
+    ``make_node(args)`` builds the node (or a list of nodes, composed on one executor) after
+    rclpy is initialised.  A node may define
     ``close()``; it is called on the way out whatever ended the spin.  Bad start-up
     parameters (ContractError) end the process with exit code 2 and a one-line reason.
     ``control_path(node)`` true: the node asks for SCHED_FIFO at CONTROL_PATH_RT_PRIORITY
@@ -320,28 +325,30 @@ def run_node(make_node: Callable[[argparse.Namespace], object], *, prog: str, de
     from .errors import ContractError
 
     stop = init_ros(argv)
-    node = None
+    nodes: list = []
     code = 0
     try:
         try:
-            node = make_node(args)
+            made = make_node(args)
         except ContractError as err:
             print(f"{prog}: refused parameter: {err}", file=sys.stderr)
             return 2
+        nodes = list(made) if isinstance(made, (list, tuple)) else [made]
         executor = make_executor(kind=executor_kind)
-        executor.add_node(node)
+        for node in nodes:
+            executor.add_node(node)
         # After start-up: the middleware's own threads keep the normal policy (giving them
         # SCHED_FIFO too did not help in measurement, docs/ARCHITECTURE.md).
-        default = CONTROL_PATH_RT_PRIORITY if control_path is not None and control_path(node) else 0
+        default = CONTROL_PATH_RT_PRIORITY if control_path is not None and control_path(nodes[0]) else 0
         priority = realtime_priority_setting(default)
         if not enter_realtime(priority) and priority > 0:
-            node.get_logger().warning(f"SCHED_FIFO priority {priority} not permitted here: "
-                                      "normal scheduling (run as root or with CAP_SYS_NICE)")
+            nodes[0].get_logger().warning(f"SCHED_FIFO priority {priority} not permitted here: "
+                                          "normal scheduling (run as root or with CAP_SYS_NICE)")
         spin_until_shutdown(executor, stop=stop)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        if node is not None:
+        for node in reversed(nodes):
             close_node(node)
         rclpy.try_shutdown()
     return code

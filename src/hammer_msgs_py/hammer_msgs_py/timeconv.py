@@ -28,6 +28,12 @@ def s_to_sec_nanosec(seconds: float) -> tuple[int, int]:
     return sec, nanosec
 
 
+def stamped_s(seconds: float) -> float:
+    """The time a stamp made of ``seconds`` carries (resolution 1 ns), as its readers see it."""
+    sec, nanosec = s_to_sec_nanosec(seconds)
+    return sec + nanosec * 1e-9
+
+
 def s_to_stamp(seconds: float, msg: Time | None = None) -> Time:
     msg = Time() if msg is None else msg
     msg.sec, msg.nanosec = s_to_sec_nanosec(seconds)

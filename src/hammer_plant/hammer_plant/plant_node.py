@@ -20,6 +20,7 @@ from array import array
 from pathlib import Path
 
 from rclpy.clock import Clock, ClockType
+from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
@@ -81,7 +82,12 @@ class PlantSimNode(Node):
 
         self._adc_pub = self.create_publisher(Float64MultiArray, Topics.ADC, SAMPLE_QOS)
         self._truth_pub = self.create_publisher(JointState, Topics.PLANT_TRUTH, SAMPLE_QOS)
-        self._pressures_pub = self.create_publisher(Float64MultiArray, Topics.PLANT_PRESSURES, SAMPLE_QOS)
+        # Whether anyone listens to the pressures, kept by the publisher's matched event
+        # rather than asked every sample (a graph query costs microseconds a sample).
+        self._pressure_listeners = 0
+        self._pressures_pub = self.create_publisher(
+            Float64MultiArray, Topics.PLANT_PRESSURES, SAMPLE_QOS,
+            event_callbacks=PublisherEventCallbacks(matched=self._on_pressures_matched))
         self._clock_pub = self.create_publisher(ClockMsg, Topics.CLOCK, CLOCK_QOS)
         self._pressure_labels = PlantPressures.labels()
         self._pressures_msg = labelled.encode(self._pressure_labels, [0.0] * len(self._pressure_labels))
@@ -243,7 +249,7 @@ class PlantSimNode(Node):
         tr = self.plant.truth
         # Pressures are for evaluation only: built and sent only while someone listens (the
         # recorder, an HMI), since they cost a fifth of a lockstep sample.
-        with_pressures = self._pressures_pub.get_subscription_count() > 0
+        with_pressures = self._pressure_listeners > 0
         try:
             state = HammerState(t, tr.ram_height_m, tr.ram_velocity_mps, tr.servo_position_m,
                                 tr.servo_velocity_mps)
@@ -262,6 +268,9 @@ class PlantSimNode(Node):
         if with_pressures:
             self._pressures_msg.data = array("d", pressures.values())
             self._pressures_pub.publish(self._pressures_msg)
+
+    def _on_pressures_matched(self, info) -> None:
+        self._pressure_listeners = info.current_count
 
     def _reports(self) -> list[DiagnosticReport]:
         r = self.report

@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 import sys
 import time
+from typing import Callable
 
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -24,6 +25,7 @@ from hammer_msgs_py.parameters import declare
 from hammer_msgs_py.params_sensor_driver import SENSOR_DRIVER_PARAMS, SOURCE_BAG
 from hammer_msgs_py.qos import SAMPLE_QOS
 from hammer_msgs_py.runtime import attach_diagnostics, run_node, sample_now_s
+from hammer_msgs_py.timeconv import stamped_s
 
 from .driver_core import CHANNELS, DriverCore, config_from_params
 
@@ -55,9 +57,15 @@ def classify_refusal(err: ContractError) -> tuple[str, str | None, float]:
 
 
 class SensorDriverNode(Node):
-    def __init__(self, *, context=None, parameter_overrides=None) -> None:
+    """The driver node; ``state_sink``, when given, also receives every state it publishes,
+    in-process and before the publish (the composed control stack's handover to its
+    controller: no DDS hop and no serialization on the loop's critical path)."""
+
+    def __init__(self, *, context=None, parameter_overrides=None,
+                 state_sink: Callable[[HammerState], None] | None = None) -> None:
         super().__init__(Nodes.SENSOR_DRIVER, context=context,
                          parameter_overrides=parameter_overrides)
+        self._state_sink = state_sink
         self._last_frame_time_s: float | None = None
         self._values = declare(self, SENSOR_DRIVER_PARAMS, on_change=self._on_parameters)
         try:
@@ -126,11 +134,18 @@ class SensorDriverNode(Node):
                                   frame.ram_position_v, frame.servo_position_v)
         if state is not None:
             try:
-                self._state_pub.publish(HammerState(*state).to_bytes())
+                # The time as the stamp carries it (1 ns resolution): the composed
+                # controller then computes what a subscriber would, bit for bit.
+                checked = HammerState(stamped_s(state[0]), *state[1:])
+                raw = checked.to_bytes()
             except ContractError as err:  # outside the contract's envelope: not published
                 self.core.health.count("states_refused_by_contract")
                 self.last_refusal = str(err)
                 state = None
+            else:
+                if self._state_sink is not None:
+                    self._state_sink(checked)  # before the publish: its command is the loop's latency
+                self._state_pub.publish(raw)
         if (state is None) != self._withheld or self._timed_out:
             self._withheld = state is None
             self._timed_out = False

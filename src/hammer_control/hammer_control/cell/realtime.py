@@ -1,7 +1,8 @@
 """``cell --realtime``: the cell against the wall clock, until Ctrl-C.
 
-Two processes.  This one runs the control path, plant_sim -> sensor_driver -> controller,
-on one executor and nothing else; the planner runs in a process of its own, started and
+Two processes.  This one runs the control path, plant_sim -> control stack (sensor_driver
+and controller composed: the state handed over in-process, control_stack.py), on one
+executor and nothing else; the planner runs in a process of its own, started and
 stopped here.  The planner's work on a strike (inverting the energy model, planning the
 cycle: tens of milliseconds of Python) would otherwise run in a callback beside the plant's
 sample timer, and a late sample trips the controller's watchdog (docs/ARCHITECTURE.md).
@@ -30,7 +31,7 @@ PLANNER_STOP_TIMEOUT_S = 10.0
 CELL_WORKPIECE_HEIGHT_M = next(p.default for p in PLANT_SIM_PARAMS if p.name == "initial_workpiece_height_m")
 
 HOW_TO_DRIVE = """\
-cell (realtime): plant_sim, sensor_driver, controller ({mode}) in this process; planner in process {planner_pid}.
+cell (realtime): plant_sim and the control stack (sensor_driver + controller, {mode}) in this process; planner in process {planner_pid}.
 The controller starts disarmed (valve at its safe state: the ram rises to the top stop).
 From another terminal (. install/setup.sh first):
   install/hammer_control/lib/hammer_control/cellctl arm          # then estop / reset / disarm
@@ -75,7 +76,7 @@ def run_realtime(argv, *, sample_rate_hz: float = 250.0, mode: str = "fuzzy_pid"
             nodes = build_graph(None, ControllerSetup(mode, mode), initial_ram_height_m=1.0,
                                 plant_mode="realtime", sample_rate_hz=sample_rate_hz,
                                 bag_path=bag_path, workpiece_height_m=CELL_WORKPIECE_HEIGHT_M,
-                                with_planner=False)
+                                with_planner=False, composed=True)
             for node in nodes:
                 executor.add_node(node)
             logger = nodes[0].get_logger()

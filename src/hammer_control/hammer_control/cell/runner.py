@@ -118,13 +118,17 @@ def build_graph(context, controller: ControllerSetup, *, initial_ram_height_m: f
                 plant_mode: str = "lockstep", sample_rate_hz: float = 250.0,
                 bag_path: Path | None = None, plant_overrides: dict | None = None,
                 workpiece_height_m: float = 0.0, clock_period_s: float = CELL_CLOCK_PERIOD_S,
-                with_planner: bool = True) -> list:
+                with_planner: bool = True, composed: bool = False) -> list:
     """Instantiate the cell's nodes on ``context``: plant_sim, sensor_driver, controller,
     the planner unless ``with_planner`` is false, and the recorder when ``bag_path`` is given.
+    ``composed``: the driver and the controller as the control stack (the state handed over
+    in-process, control_stack.py); false (the lockstep experiments' layout, whose results
+    docs/RESULTS.md quotes): two nodes joined by /hammer/state.
     In lockstep every node but the plant runs on the plant's simulated clock."""
     from hammer_plant.plant_node import PlantSimNode
     from hammer_sensors.driver_node import SensorDriverNode
 
+    from ..control_stack import compose
     from ..controller_node import ControllerNode
     from ..planner.planner_node import PlannerNode
 
@@ -145,9 +149,13 @@ def build_graph(context, controller: ControllerSetup, *, initial_ram_height_m: f
         # One progress line per experiment run is what the suite prints, not each start-up.
         rclpy.logging.get_logger(Nodes.PLANT_SIM).set_level(LoggingSeverity.WARN)
     nodes = [PlantSimNode(context=context, parameter_overrides=params(plant_values))]
-    nodes.append(SensorDriverNode(context=context, parameter_overrides=params(sim)))
     ctl_values = dict(sim, mode=controller.mode, dt_s=1.0 / sample_rate_hz, **controller.parameters)
-    nodes.append(ControllerNode(context=context, parameter_overrides=params(ctl_values)))
+    if composed:
+        nodes.extend(compose(context=context, driver_overrides=params(sim),
+                             controller_overrides=params(ctl_values)))
+    else:
+        nodes.append(SensorDriverNode(context=context, parameter_overrides=params(sim)))
+        nodes.append(ControllerNode(context=context, parameter_overrides=params(ctl_values)))
     if with_planner:
         nodes.append(PlannerNode(context=context, parameter_overrides=params(
             dict(sim, workpiece_height_m=float(workpiece_height_m)) if workpiece_height_m > 0 else sim)))
@@ -164,8 +172,9 @@ def build_graph(context, controller: ControllerSetup, *, initial_ram_height_m: f
 def run_experiment(experiment: Experiment, controller: ControllerSetup, *,
                    sample_rate_hz: float = 250.0, bag_path: Path | None = None,
                    timeout_s: float = 600.0, executor_kind: str = "events",
-                   clock_period_s: float = CELL_CLOCK_PERIOD_S) -> RunLog:
-    """Run one experiment with one controller in lockstep; returns the aligned log."""
+                   clock_period_s: float = CELL_CLOCK_PERIOD_S, composed: bool = False) -> RunLog:
+    """Run one experiment with one controller in lockstep; returns the aligned log
+    (``composed``: the control stack, else driver and controller as separate nodes)."""
     context = rclpy.Context()
     rclpy.init(context=context)
     executor = make_executor(context, executor_kind)
@@ -174,7 +183,7 @@ def run_experiment(experiment: Experiment, controller: ControllerSetup, *,
     try:
         nodes = build_graph(context, controller, initial_ram_height_m=experiment.initial_ram_height_m,
                             sample_rate_hz=sample_rate_hz, bag_path=bag_path,
-                            clock_period_s=clock_period_s)
+                            clock_period_s=clock_period_s, composed=composed)
         operator = CellOperator(context=context)
         nodes.append(operator)
         for node in nodes:

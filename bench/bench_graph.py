@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import statistics
 import tempfile
-import time
 from dataclasses import replace
 from pathlib import Path
 
@@ -40,63 +39,8 @@ def _factor(record: bool, composed: bool = False) -> float:
     return log.realtime_factor
 
 
-def _plant_node_echo_factor(samples: int = 2500) -> float:
-    """plant_sim in lockstep with the cheapest possible partner: a raw subscription that
-    answers each A/D frame with the same serialized command, spun by the executor's own
-    loop, as the cell spins (no Python loop around spin_once)."""
-    import os
-
-    import rclpy
-    from rclpy.node import Node
-    from rclpy.serialization import serialize_message
-    from rclpy.task import Future
-    from std_msgs.msg import Float64, Float64MultiArray
-
-    from hammer_msgs_py.names import Topics
-    from hammer_msgs_py.qos import SAMPLE_QOS
-    from hammer_msgs_py.runtime import make_executor
-    from hammer_plant.plant_node import PlantSimNode
-
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=int(os.environ.get("ROS_DOMAIN_ID", "77")))
-    try:
-        plant = PlantSimNode(context=context)
-        echo = Node("bench_echo", context=context)
-        pub = echo.create_publisher(Float64, Topics.VALVE_COMMAND, SAMPLE_QOS)
-        command = serialize_message(Float64(data=-5.0))
-        count = [0]
-        warm, done = Future(), Future()
-        marks = {}
-
-        def on_adc(_raw):
-            count[0] += 1
-            if count[0] == 10:
-                marks["t0"], marks["wall0"] = plant.plant.time_s, time.perf_counter()
-                warm.set_result(True)
-            elif count[0] == samples + 10:
-                marks["t1"], marks["wall1"] = plant.plant.time_s, time.perf_counter()
-                done.set_result(True)
-                return
-            pub.publish(command)
-
-        echo.create_subscription(Float64MultiArray, Topics.ADC, on_adc, SAMPLE_QOS, raw=True)
-        executor = make_executor(context)
-        executor.add_node(plant)
-        executor.add_node(echo)
-        executor.spin_until_future_complete(warm, timeout_sec=60.0)
-        executor.spin_until_future_complete(done, timeout_sec=120.0)
-        factor = (marks["t1"] - marks["t0"]) / (marks["wall1"] - marks["wall0"])
-        plant.close()
-        executor.shutdown()
-        plant.destroy_node()
-        echo.destroy_node()
-        return factor
-    finally:
-        rclpy.try_shutdown(context=context)
-
-
 def bench_graph() -> dict:
-    from bench_plant import _forging_duty_factor
+    from bench_plant import _forging_duty_factor, _node_lockstep_factor
 
     runs: dict[str, list[float]] = {"plant": [], "separate": [], "composed": [], "recorded": [],
                                     "plant_node_echo": []}
@@ -105,7 +49,7 @@ def bench_graph() -> dict:
         runs["separate"].append(_factor(record=False))
         runs["composed"].append(_factor(record=False, composed=True))
         runs["recorded"].append(_factor(record=True))
-        runs["plant_node_echo"].append(_plant_node_echo_factor())
+        runs["plant_node_echo"].append(_node_lockstep_factor())
     best = {k: max(v) for k, v in runs.items()}
     plant = best["plant"]
     return {

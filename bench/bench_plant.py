@@ -50,8 +50,15 @@ def _hold_factor(rate_hz: float, simulated_s: float) -> float:
 
 
 def _node_lockstep_factor(samples: int = 2500) -> float:
+    """plant_sim in lockstep with the cheapest possible partner: a raw subscription that
+    answers each A/D frame with the same serialized command, spun by the executor's own
+    loop, as the cell spins (no Python loop around spin_once)."""
+    import os
+
     import rclpy
     from rclpy.node import Node
+    from rclpy.serialization import serialize_message
+    from rclpy.task import Future
     from std_msgs.msg import Float64, Float64MultiArray
 
     from hammer_msgs_py.names import Topics
@@ -65,23 +72,29 @@ def _node_lockstep_factor(samples: int = 2500) -> float:
         plant = PlantSimNode(context=context)
         echo = Node("bench_echo", context=context)
         pub = echo.create_publisher(Float64, Topics.VALVE_COMMAND, SAMPLE_QOS)
-        command = Float64(data=-5.0)
+        command = serialize_message(Float64(data=-5.0))
         count = [0]
+        warm, done = Future(), Future()
+        marks = {}
 
-        def on_adc(_msg):
+        def on_adc(_raw):
             count[0] += 1
+            if count[0] == 10:
+                marks["t0"], marks["wall0"] = plant.plant.time_s, time.perf_counter()
+                warm.set_result(True)
+            elif count[0] == samples + 10:
+                marks["t1"], marks["wall1"] = plant.plant.time_s, time.perf_counter()
+                done.set_result(True)
+                return
             pub.publish(command)
 
-        echo.create_subscription(Float64MultiArray, Topics.ADC, on_adc, SAMPLE_QOS)
+        echo.create_subscription(Float64MultiArray, Topics.ADC, on_adc, SAMPLE_QOS, raw=True)
         executor = make_executor(context)
         executor.add_node(plant)
         executor.add_node(echo)
-        while count[0] < 10:
-            executor.spin_once(timeout_sec=0.05)
-        t0, start = plant.plant.time_s, time.perf_counter()
-        while count[0] < samples + 10:
-            executor.spin_once(timeout_sec=0.05)
-        factor = (plant.plant.time_s - t0) / (time.perf_counter() - start)
+        executor.spin_until_future_complete(warm, timeout_sec=60.0)
+        executor.spin_until_future_complete(done, timeout_sec=120.0)
+        factor = (marks["t1"] - marks["t0"]) / (marks["wall1"] - marks["wall0"])
         plant.close()
         executor.shutdown()
         plant.destroy_node()

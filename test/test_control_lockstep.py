@@ -91,3 +91,23 @@ def test_fuzzy_pid_beats_pid_in_max_error_in_lockstep():
     if set(RESULTS) != {"pid", "fuzzy_pid"}:
         pytest.skip("needs both closed-loop runs of this module")
     assert RESULTS["fuzzy_pid"] < RESULTS["pid"]
+
+
+def test_a_broken_lockstep_run_fails_loudly(monkeypatch):
+    """The cell's experiment run refuses to report indices of a loop that broke: here the
+    plant drops A/D frames, so samples step without their command (late commands)."""
+    from dataclasses import replace
+
+    import hammer_control.cell.runner as runner
+    from hammer_control.cell.experiments import ControllerSetup, experiment
+
+    build = runner.build_graph
+
+    def dropping_frames(*args, **kwargs):
+        kwargs["plant_overrides"] = {"fault_drop_probability": 0.05, "lockstep_timeout_s": 0.02}
+        return build(*args, **kwargs)
+
+    monkeypatch.setattr(runner, "build_graph", dropping_frames)
+    with pytest.raises(RuntimeError, match="lockstep loop broke.*late_commands"):
+        runner.run_experiment(replace(experiment("constant"), duration_s=1.0),
+                              ControllerSetup("pid_paper", "pid"))

@@ -36,6 +36,11 @@ CELL_NODE_NAME = "cell"
 # cost more than the sample itself; the nodes read the exact sample time from the stamps
 # (sample_now_s).
 CELL_CLOCK_PERIOD_S = 0.1
+# Lockstep: how long plant_sim waits for a sample's command before stepping without it. In
+# one process nothing is lost on the way, so the wait only ever ends by a stall of the whole
+# process (a loaded machine has paused it for over 0.5 s, the node's default); stepping then
+# would answer each later sample with the previous sample's command and change the run.
+CELL_LOCKSTEP_TIMEOUT_S = 10.0
 
 
 @dataclass
@@ -144,6 +149,8 @@ def build_graph(context, controller: ControllerSetup, *, initial_ram_height_m: f
                     "initial_ram_height_m": float(initial_ram_height_m),
                     "initial_servo_position_m": 0.0,
                     "initial_workpiece_height_m": float(workpiece_height_m)}
+    if plant_mode == "lockstep":
+        plant_values["lockstep_timeout_s"] = CELL_LOCKSTEP_TIMEOUT_S
     plant_values.update(plant_overrides or {})
     if plant_mode == "lockstep":
         # One progress line per experiment run is what the suite prints, not each start-up.
@@ -167,6 +174,18 @@ def build_graph(context, controller: ControllerSetup, *, initial_ram_height_m: f
         recorder.get_logger().set_level(LoggingSeverity.WARN)
         nodes.append(recorder)
     return nodes
+
+
+def _loop_faults(nodes) -> dict[str, int]:
+    """The counters that say a lockstep sample went wrong, summed over ``nodes``."""
+    names = ("late_commands", "commands_refused", "watchdog_trips", "states_refused",
+             "references_refused", "references_refused_not_armed", "control_errors")
+    totals = dict.fromkeys(names, 0)
+    for node in nodes:
+        counters = getattr(getattr(node, "report", None), "counters", {})
+        for name in names:
+            totals[name] += int(counters.get(name, 0))
+    return totals
 
 
 def run_experiment(experiment: Experiment, controller: ControllerSetup, *,
@@ -204,6 +223,7 @@ def run_experiment(experiment: Experiment, controller: ControllerSetup, *,
         traj = ReferenceTrajectory(start_s, tuple(times), tuple(positions), tuple(velocities))
         end_s = start_s + experiment.duration_s
         operator.end_time_s = end_s + period
+        before = _loop_faults(nodes)
         with paused_garbage_collector():  # the loop makes no reference cycles
             operator.reference_pub.publish(traj.to_msg())
             loop_start = time.perf_counter()
@@ -216,6 +236,15 @@ def run_experiment(experiment: Experiment, controller: ControllerSetup, *,
                                f"{operator.last_sample_time_s:.3f} s (end {end_s:.3f} s)")
         loop_wall_s = time.perf_counter() - loop_start
         t, ref, truth, meas, out = operator.log_from(start_s, end_s)
+        # A run whose loop broke (a sample stepped without its command, a watchdog trip, the
+        # reference refused, samples missing from the log) fails loudly: its indices would
+        # describe something else than the controller tracking the reference.
+        faults = {k: v - before[k] for k, v in _loop_faults(nodes).items() if v != before[k]}
+        expected = int(round(experiment.duration_s / period)) + 1
+        if faults or len(t) != expected:
+            raise RuntimeError(f"{experiment.name}/{controller.label}: the lockstep loop broke "
+                               f"({faults or 'no fault counted'}; {len(t)} of {expected} samples "
+                               "logged); the machine may be overloaded: rerun")
         return RunLog(t, ref, truth, meas, out, time.perf_counter() - wall_start,
                       loop_wall_s, experiment.duration_s)
     finally:

@@ -194,7 +194,7 @@ def test_exception_in_the_node_leaves_a_readable_bag(ros_context, executor, tmp_
 
     def failing(*args):
         raise OSError("disk full")
-    rec._writer._writer.write = failing  # the storage fails under the recorder
+    rec._writer._write = failing  # the storage fails under the recorder
     pubs.pubs[Topics.VALVE_COMMAND].publish(Float64(data=5.0))
     with pytest.raises(OSError, match="disk full"):
         spin_until(executor, lambda: False, 5.0)

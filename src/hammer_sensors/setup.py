@@ -22,7 +22,8 @@ setup(
             'handle_teleop = hammer_sensors.teleop_node:main',
             'record = hammer_sensors.bag.record:main',
             'play = hammer_sensors.bag.play:main',
-            'info = hammer_sensors.bag.info:main'
+            'info = hammer_sensors.bag.info:main',
+            'reindex = hammer_sensors.bag.reindex:main'
         ],
     },
 )

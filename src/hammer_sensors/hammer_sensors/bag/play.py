@@ -95,7 +95,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         config = make_config(parser.parse_args(rest))
         # Open the bag before starting ROS: a damaged bag fails fast and cleanly.
         from .reader import BagReader
-        BagReader(config.bag).close()
+        with BagReader(config.bag) as reader:  # a damaged bag is refused before playing
+            reader.check_storage()
     except BagError as exc:
         return fail(PROG, str(exc), EXIT_BAD_INPUT)
 

@@ -127,8 +127,36 @@ class BagReader:
         except Exception as exc:
             raise BagError(f"bag {self.path} is damaged: {_one_line(exc)}") from None
 
+    def check_storage(self) -> None:
+        """Every MCAP chunk decodes and passes its CRC, and no file is cut short or lacks
+        its summary (BagError naming the file and the damage; ``reindex`` repairs it)."""
+        from .mcap_scan import ScanReport, scan
+        for name, _ in self.info.files:
+            if not name.endswith(".mcap"):
+                continue
+            report = ScanReport(self.path / name)
+            try:
+                for _ in scan(self.path / name, report):
+                    pass
+            except OSError as exc:
+                raise BagError(f"cannot read {self.path / name}: {exc.strerror or exc}") from None
+            damage = []
+            if report.chunks_dropped:
+                damage.append(f"{report.chunks_dropped} damaged chunk(s)")
+            if report.records_dropped:
+                damage.append(f"{report.records_dropped} damaged record(s)")
+            if report.cut_at is not None:
+                damage.append(f"unreadable from byte {report.cut_at} of {report.size}")
+            elif not report.complete:
+                damage.append("no summary or footer (not closed)")
+            if damage:
+                raise BagError(f"bag {self.path} is damaged: {name}: {', '.join(damage)} "
+                               f"(reindex {self.path} keeps what is readable)")
+
     def verify(self) -> dict[str, int]:
-        """Read every message; the per-topic counts found (BagError if damaged)."""
+        """Check the storage, read every message; the per-topic counts found (BagError if
+        damaged)."""
+        self.check_storage()
         found: dict[str, int] = {t.name: 0 for t in self.info.topics}
         for topic, _, _, _ in self.messages():
             found[topic] += 1

@@ -3,7 +3,12 @@
 The node only wires the core: :mod:`.selection` decides which topics, :mod:`.qos` how to
 subscribe and what to write as offered QoS, :mod:`.storage` writes the bag.  Each
 subscription is raw (the CDR bytes as they arrived), and its callback hands the bytes
-and the node clock's time (sim time with ``use_sim_time``) straight to the writer.
+and the node clock's time (sim time with ``use_sim_time``) straight to the writer, then
+takes the rest of that topic's backlog itself (one executor dispatch for many messages
+when the recorder is behind), with the message info whose publisher sequence numbers
+count what was lost (:mod:`.drops`): reported while recording (a warning, ``/diagnostics``
+``dropped_messages``), in the final summary and in the bag's ``custom_data``.
+A timer puts the current MCAP chunk on disk every flush period even when topics are quiet.
 
 ``close()`` finishes the bag and writes ``metadata.yaml`` with per-topic counts; it runs
 however the node ends: explicitly, from ``destroy_node()``, or when its context shuts
@@ -11,6 +16,7 @@ down (SIGINT/SIGTERM in an executable).
 """
 from __future__ import annotations
 
+import time
 from pathlib import Path
 from typing import Mapping
 
@@ -26,6 +32,7 @@ from hammer_msgs_py.params_recorder import RECORDER_PARAMS
 from hammer_msgs_py.parameters import declare
 from hammer_msgs_py.runtime import attach_diagnostics
 
+from .drops import SequenceTracker
 from .lifecycle import ClosesOnShutdown, PauseServices
 from .errors import BagError
 from .logs import log_lines
@@ -36,12 +43,20 @@ from .selection import TopicSelection, choose_new_topics
 from .storage import BagSummary, BagWriter, StorageOptions
 
 
-def format_counts(summary: BagSummary) -> list[str]:
-    """Summary lines logged when a recording ends."""
+# At most this many messages are taken in one callback, so timers and other topics run.
+DRAIN_LIMIT = 1000
+
+
+def format_counts(summary: BagSummary, dropped: Mapping[str, int] | None = None) -> list[str]:
+    """Summary lines logged when a recording ends (with the drops, where there were any)."""
+    dropped = dropped or {}
+    total = sum(dropped.values())
     lines = [f"bag {summary.path}: {summary.message_count} messages on "
-             f"{len(summary.counts)} topics in {len(summary.files)} file(s)"]
+             f"{len(summary.counts)} topics in {len(summary.files)} file(s)"
+             + (f"; {total} messages DROPPED (never received)" if total else "; none dropped")]
     width = max((len(t) for t in summary.counts), default=0)
-    lines += [f"  {topic:<{width}}  {count}" for topic, count in sorted(summary.counts.items())]
+    lines += [f"  {topic:<{width}}  {count}" + (f"  (dropped {dropped[topic]})" if dropped.get(topic) else "")
+              for topic, count in sorted(summary.counts.items())]
     return lines
 
 
@@ -68,9 +83,10 @@ class BagRecorder(ClosesOnShutdown, PauseServices, Node):
         self._ambiguous_warned: set[str] = set()
         self._mismatch_warned: set[str] = set()
         self._subscription_qos: dict[str, QosSpec] = {}
+        self._trackers: dict[str, SequenceTracker] = {}
         self.report = DiagnosticReport(name=f"{self.get_name()}: bag recorder")
         for counter in ("topics_recorded", "unknown_types", "ambiguous_topics", "qos_mismatches",
-                        "write_errors"):
+                        "write_errors", "dropped_messages"):
             self.report.counters[counter] = 0
 
         writer = BagWriter(Path(output), self.options)
@@ -97,6 +113,11 @@ class BagRecorder(ClosesOnShutdown, PauseServices, Node):
             params["discovery_period_s"], self.discover, clock=RosClock(clock_type=ClockType.STEADY_TIME))
         self._publish_diagnostics = attach_diagnostics(self, self._reports,
                                                        params["diagnostics_period_s"])
+        # The chunk goes to disk when it is a flush period old, also when nothing arrives.
+        self._flush_timer = self.create_timer(
+            max(0.005, float(self.options.flush_period_s) / 4), self._on_flush_timer,
+            clock=RosClock(clock_type=ClockType.STEADY_TIME))
+        self._next_drop_warning = 0.0
         self.get_logger().info(f"recording to {writer.path} ({self.options.storage}"
                                + (f", {self.options.compression}" if self.options.compression else "")
                                + ")" + (" paused" if self.paused else ""))
@@ -128,6 +149,8 @@ class BagRecorder(ClosesOnShutdown, PauseServices, Node):
         for topic, msgtype in choice.new.items():
             self._subscribe(topic, msgtype)
         self._check_late_publishers()
+        for topic, tracker in self._trackers.items():
+            tracker.set_writers(self.count_publishers(topic))
 
     def _check_late_publishers(self) -> None:
         """A publisher that appeared after the subscription and that it cannot hear (a
@@ -161,24 +184,66 @@ class BagRecorder(ClosesOnShutdown, PauseServices, Node):
         sub_qos = self._qos_overrides.get(topic) or subscription_qos(offered)
         index = self._writer.add_topic(topic, msgtype, msgdef, rihs01, offered)
         self._subscription_qos[topic] = sub_qos
-        self._recorded_subs[topic] = self.create_subscription(
-            cls, topic, self._make_callback(index), profile_from_spec(sub_qos), raw=True)
+        tracker = self._trackers[topic] = SequenceTracker()
+        tracker.set_writers(len(offered))
+        holder: list = []
+        self._recorded_subs[topic] = sub = self.create_subscription(
+            cls, topic, self._make_callback(index, cls, tracker, holder),
+            profile_from_spec(sub_qos), raw=True)
+        holder.append(sub)
         self.report.count("topics_recorded")
         self.get_logger().info(f"recording {topic} [{msgtype}]")
 
-    def _make_callback(self, index: int):
+    def _make_callback(self, index: int, cls, tracker: SequenceTracker, holder: list):
         write = self._writer.write  # type: ignore[union-attr]
         clock = self._clock
+        untracked = tracker.untracked_message
+        tracked = tracker.tracked
 
         def on_message(data: bytes) -> None:
+            untracked()  # handled: recorded, or left out on purpose while paused
             if self.paused or self._closed:
                 return
             try:
                 write(index, clock.now().nanoseconds, data)
+                handle = holder[0].handle
+                with handle:  # the rest of the backlog, with the publisher's sequence numbers
+                    for _ in range(DRAIN_LIMIT):
+                        taken = handle.take_message(cls, True)
+                        if taken is None:
+                            break
+                        data, info = taken
+                        write(index, clock.now().nanoseconds, data)
+                        tracked(info.get("publication_sequence_number"))
             except Exception:
                 self.report.count("write_errors")
                 raise
         return on_message
+
+    def _on_flush_timer(self) -> None:
+        if self._closed or self._writer is None:
+            return
+        self._writer.flush_if_due()
+        now = time.monotonic()
+        if now < self._next_drop_warning:
+            return
+        new = {topic: n for topic, t in self._trackers.items() if (n := t.take_new_losses())}
+        if new:
+            self._next_drop_warning = now + 1.0  # at most one warning a second
+            self.report.counters["dropped_messages"] = sum(self.dropped().values())
+            self.get_logger().warning(
+                f"DROPPED {sum(new.values())} messages (never received; "
+                f"{self.report.counters['dropped_messages']} so far): "
+                + ", ".join(f"{topic} {n}" for topic, n in sorted(new.items())))
+
+    def dropped(self) -> dict[str, int]:
+        """Messages lost before the recorder received them, per topic (topics with one
+        publisher; see :mod:`.drops`)."""
+        return {topic: t.lost for topic, t in self._trackers.items()}
+
+    def uncounted_topics(self) -> tuple[str, ...]:
+        """Recorded topics whose drops cannot be counted now (several publishers)."""
+        return tuple(topic for topic, t in self._trackers.items() if not t.counting)
 
     # -- services ------------------------------------------------------------------
     def pause(self) -> None:
@@ -210,8 +275,11 @@ class BagRecorder(ClosesOnShutdown, PauseServices, Node):
         report = self.report
         problems = (report.counters["unknown_types"] + report.counters["ambiguous_topics"]
                     + report.counters["qos_mismatches"])
+        dropped = report.counters["dropped_messages"] = sum(self.dropped().values())
         if report.counters["write_errors"]:
             report.set(ERROR, "bag write failed")
+        elif dropped:
+            report.set(WARN, f"{dropped} messages dropped (never received)")
         elif problems:
             report.set(WARN, f"{problems} topic(s) not recordable")
         else:
@@ -221,6 +289,9 @@ class BagRecorder(ClosesOnShutdown, PauseServices, Node):
         report.values["paused"] = str(self.paused).lower()
         for topic, count in self.counts().items():
             report.values[f"count {topic}"] = str(count)
+        for topic, lost in self.dropped().items():
+            report.values[f"dropped {topic}"] = str(lost)
+        report.values["drops_not_counted_on"] = " ".join(self.uncounted_topics())
         return [report]
 
     # -- end -----------------------------------------------------------------------
@@ -232,9 +303,11 @@ class BagRecorder(ClosesOnShutdown, PauseServices, Node):
         writer = self._writer
         if writer is None:
             return None
+        dropped = self.dropped()
+        writer.custom_data["dropped_messages"] = str(sum(dropped.values()))
         summary = writer.close()
         self._summary = summary
-        log_lines(self, format_counts(summary), self._ros_logging())
+        log_lines(self, format_counts(summary, dropped), self._ros_logging())
         return summary
 
 

@@ -1,14 +1,19 @@
-"""Writing rosbag2 bags (MCAP or sqlite3, optional zstd, split files) with rosbags.
+"""Writing rosbag2 bags (MCAP or sqlite3, optional zstd, split files).
 
 A bag is a directory holding ``metadata.yaml`` and one storage file per split
-(``<name>_0.mcap``, ``<name>_1.mcap``, ...), the layout rosbag2 writes.  Each split is
-written by its own ``rosbags`` Writer (opened and closed explicitly, never as a context
-manager, so an error cannot abort the bag), then moved into the bag directory; this
-module writes the bag's combined ``metadata.yaml``.  No rclpy here.
+(``<name>_0.mcap``, ``<name>_1.mcap``, ...), the layout rosbag2 writes.  MCAP files
+(chunk or per-message compression) are written in place by :class:`.mcap_file.McapFile`,
+which closes a chunk every ``flush_period_s`` so a killed recorder loses at most that
+much (``reindex`` makes the rest readable).  sqlite3 and rosbag2's whole-file
+compression go through a ``rosbags`` Writer (opened and closed explicitly, never as a
+context manager, so an error cannot abort the bag), moved into the bag directory at the
+end; those are complete only once closed.  This module writes the bag's combined
+``metadata.yaml``.  No rclpy here.
 """
 from __future__ import annotations
 
 import datetime as _dt
+import os
 import shutil
 from dataclasses import dataclass, field
 from io import StringIO
@@ -21,6 +26,7 @@ from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, W
 from rosbags.rosbag2.metadata import dump_qos_v9
 
 from .errors import BagError
+from .mcap_file import DEFAULT_FLUSH_PERIOD_S, McapFile
 from .qos import QosSpec
 
 STORAGES = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
@@ -30,6 +36,7 @@ COMPRESSION_FORMATS = ("zstd",)
 COMPRESSION_MODES = ("storage", "file", "message")
 METADATA_VERSION = 9
 NEVER = 2**63 - 1
+MIN_FLUSH_PERIOD_S, MAX_FLUSH_PERIOD_S = 0.01, 60.0
 
 
 def default_bag_name(now: _dt.datetime) -> str:
@@ -46,6 +53,8 @@ class StorageOptions:
     compression_mode: str | None = None   # None = the storage's natural mode
     max_bytes: int = 0                    # split when a file reaches this size (0 = never)
     max_duration_s: float = 0.0           # split when a file spans this long (0 = never)
+    flush_period_s: float = DEFAULT_FLUSH_PERIOD_S  # MCAP: close a chunk at least this often
+    sync: bool = True                     # MCAP: fdatasync after each chunk (power loss)
 
     def __post_init__(self) -> None:
         if self.storage not in STORAGES:
@@ -68,6 +77,18 @@ class StorageOptions:
             raise BagError(f"split duration {self.max_duration_s!r} is not a number") from None
         if not seconds >= 0.0 or seconds == float("inf"):
             raise BagError(f"split duration {self.max_duration_s!r} must be a finite number >= 0")
+        try:
+            flush = float(self.flush_period_s)
+        except (TypeError, ValueError):
+            raise BagError(f"flush period {self.flush_period_s!r} is not a number") from None
+        if not MIN_FLUSH_PERIOD_S <= flush <= MAX_FLUSH_PERIOD_S:
+            raise BagError(f"flush period {self.flush_period_s!r} s must be within "
+                           f"{MIN_FLUSH_PERIOD_S}-{MAX_FLUSH_PERIOD_S} s")
+
+    @property
+    def writes_mcap_in_place(self) -> bool:
+        """True if the files are written by McapFile (crash-safe up to the flush period)."""
+        return self.storage == "mcap" and self.effective_compression_mode != "file"
 
     @property
     def effective_compression_mode(self) -> str | None:
@@ -143,7 +164,9 @@ class BagWriter:
         self.name = self.path.name
         self.topics: list[TopicRecord] = []
         self.files: list[FileRecord] = []
-        self._writer: Writer | None = None
+        self._writer: Writer | McapFile | None = None
+        self._mcap: McapFile | None = None
+        self._write = None
         self._connections: list = []
         self._file_counts: list[int] = []
         self._bytes = 0
@@ -172,15 +195,31 @@ class BagWriter:
     def _open_file(self) -> None:
         index = len(self.files)
         stem = f"{self.name}_{index}"
-        writer = Writer(self.path / stem, version=METADATA_VERSION,
-                        storage_plugin=STORAGES[self.options.storage])
         mode = self.options.effective_compression_mode
-        if mode is not None:
-            writer.set_compression(CompressionMode[mode.upper()], CompressionFormat.ZSTD)
-        writer.open()
-        self._writer = writer
-        self.files.append(FileRecord(stem=stem, path=stem + EXTENSIONS[self.options.storage]
-                                     + (".zstd" if mode == "file" else "")))
+        if self.options.writes_mcap_in_place:
+            mcap = McapFile(self.path / (stem + ".mcap"),
+                            "zstd" if mode == "storage" else None,
+                            flush_period_s=float(self.options.flush_period_s),
+                            sync=self.options.sync)
+            self._mcap, self._writer = mcap, mcap
+            write = mcap.write
+            if mode == "message":  # rosbag2's per-message compression
+                import zstandard
+                compress = zstandard.ZstdCompressor().compress
+                self._write = lambda channel, stamp, data: write(channel, stamp, compress(data))
+            else:
+                self._write = write
+            path = stem + ".mcap"
+        else:
+            writer = Writer(self.path / stem, version=METADATA_VERSION,
+                            storage_plugin=STORAGES[self.options.storage])
+            if mode is not None:
+                writer.set_compression(CompressionMode[mode.upper()], CompressionFormat.ZSTD)
+            writer.open()
+            self._mcap, self._writer = None, writer
+            self._write = writer.write
+            path = stem + EXTENSIONS[self.options.storage] + (".zstd" if mode == "file" else "")
+        self.files.append(FileRecord(stem=stem, path=path))
         self._connections = [self._add_connection(t) for t in self.topics]
         self._file_counts = [0] * len(self.topics)
         self._bytes = 0
@@ -191,6 +230,9 @@ class BagWriter:
 
     def _add_connection(self, topic: TopicRecord):
         assert self._writer is not None
+        if self._mcap is not None:
+            return self._mcap.add_channel(topic.name, topic.msgtype, topic.msgdef, topic.rihs01,
+                                          topic.offered_qos)
         return self._writer.add_connection(
             topic.name, topic.msgtype, msgdef=topic.msgdef, rihs01=topic.rihs01,
             offered_qos_profiles=[q.to_rosbags() for q in topic.offered_qos])
@@ -212,7 +254,7 @@ class BagWriter:
         """Append one serialized message (hot path)."""
         if timestamp_ns >= self._split_at or self._bytes >= self._split_bytes:
             self.split()
-        self._writer.write(self._connections[index], timestamp_ns, data)  # type: ignore[union-attr]
+        self._write(self._connections[index], timestamp_ns, data)
         self._file_counts[index] += 1
         self._bytes += len(data) + 31  # + the MCAP message record header
         if timestamp_ns < self._file_start:
@@ -222,6 +264,11 @@ class BagWriter:
         if timestamp_ns > self._file_end:
             self._file_end = timestamp_ns
         self._file_messages += 1
+
+    def flush_if_due(self) -> bool:
+        """Put the current chunk on disk if it is older than the flush period (called by
+        a timer, so the last messages of a quiet topic are not held back).  MCAP only."""
+        return self._mcap.flush_if_due() if self._mcap is not None else False
 
     def counts(self) -> dict[str, int]:
         """Messages written so far per topic."""
@@ -244,6 +291,10 @@ class BagWriter:
         for topic, count in zip(self.topics, self._file_counts):
             topic.count += count
         self._file_counts = [0] * len(self.topics)
+        if self._mcap is not None:
+            mcap, self._mcap = self._mcap, None
+            mcap.close(self._metadata_yaml())
+            return
         stem_dir = self.path / record.stem
         try:
             writer.close()
@@ -281,39 +332,69 @@ class BagWriter:
         """The ``rosbag2_bagfile_information`` mapping (rosbag2 metadata version 9)."""
         summary = self.summary()
         files = [f for f in self.files if f.path in summary.files]
-        duration = max(0, summary.end_ns - summary.start_ns) if summary.message_count else 0
-        return {
-            "version": METADATA_VERSION,
-            "storage_identifier": self.options.storage,
-            "duration": {"nanoseconds": duration},
-            "starting_time": {"nanoseconds_since_epoch": summary.start_ns},
-            "message_count": summary.message_count,
-            "topics_with_message_count": [
-                {"topic_metadata": {
-                    "name": t.name, "type": t.msgtype, "serialization_format": "cdr",
-                    "offered_qos_profiles": dump_qos_v9([q.to_rosbags() for q in t.offered_qos]),
-                    "type_description_hash": t.rihs01},
-                 "message_count": t.count}
-                for t in self.topics],
-            "compression_format": summary.compression if summary.compression_mode else "",
-            "compression_mode": summary.compression_mode,
-            "relative_file_paths": summary.files,
-            "files": [
-                {"path": f.path,
-                 "starting_time": {"nanoseconds_since_epoch": f.start_ns if f.count else 0},
-                 "duration": {"nanoseconds": max(0, f.end_ns - f.start_ns) if f.count else 0},
-                 "message_count": f.count}
-                for f in files],
-            "custom_data": dict(self.custom_data) or None,
-            "ros_distro": self.ros_distro,
-        }
+        return bag_metadata(self.options.storage, self.topics, files,
+                            compression=summary.compression, compression_mode=summary.compression_mode,
+                            custom_data=self.custom_data, ros_distro=self.ros_distro)
+
+    def _metadata_yaml(self, wrapped: bool = False) -> str:
+        return dump_metadata(self.metadata(), wrapped)
 
     def _write_metadata(self) -> None:
-        yaml = YAML(typ="safe")
-        yaml.default_flow_style = False
-        stream = StringIO()
-        yaml.dump({"rosbag2_bagfile_information": self.metadata()}, stream)
-        target = self.path / "metadata.yaml"
-        tmp = target.with_suffix(".yaml.tmp")
-        tmp.write_text(stream.getvalue(), "utf8")
-        tmp.replace(target)
+        write_metadata(self.path, self.metadata())
+
+
+def bag_metadata(storage: str, topics: Sequence[TopicRecord], files: Sequence[FileRecord], *,
+                 compression: str = "", compression_mode: str = "",
+                 custom_data: dict[str, str] | None = None, ros_distro: str = "jazzy") -> dict:
+    """The ``rosbag2_bagfile_information`` mapping (rosbag2 metadata version 9) of a bag
+    holding ``topics`` (with their counts) in ``files``."""
+    counted = [f for f in files if f.count]
+    start = min((f.start_ns for f in counted), default=0)
+    end = max((f.end_ns for f in counted), default=0)
+    message_count = sum(t.count for t in topics)
+    duration = max(0, end - start) if message_count else 0
+    return {
+        "version": METADATA_VERSION,
+        "storage_identifier": storage,
+        "duration": {"nanoseconds": duration},
+        "starting_time": {"nanoseconds_since_epoch": start if message_count else 0},
+        "message_count": message_count,
+        "topics_with_message_count": [
+            {"topic_metadata": {
+                "name": t.name, "type": t.msgtype, "serialization_format": "cdr",
+                "offered_qos_profiles": dump_qos_v9([q.to_rosbags() for q in t.offered_qos]),
+                "type_description_hash": t.rihs01},
+             "message_count": t.count}
+            for t in topics],
+        "compression_format": compression if compression_mode else "",
+        "compression_mode": compression_mode,
+        "relative_file_paths": [f.path for f in files],
+        "files": [
+            {"path": f.path,
+             "starting_time": {"nanoseconds_since_epoch": f.start_ns if f.count else 0},
+             "duration": {"nanoseconds": max(0, f.end_ns - f.start_ns) if f.count else 0},
+             "message_count": f.count}
+            for f in files],
+        "custom_data": dict(custom_data or {}) or None,
+        "ros_distro": ros_distro,
+    }
+
+
+def dump_metadata(metadata: dict, wrapped: bool = True) -> str:
+    """YAML text of a metadata mapping (under ``rosbag2_bagfile_information`` if wrapped)."""
+    yaml = YAML(typ="safe")
+    yaml.default_flow_style = False
+    stream = StringIO()
+    yaml.dump({"rosbag2_bagfile_information": metadata} if wrapped else metadata, stream)
+    return stream.getvalue()
+
+
+def write_metadata(bag: Path, metadata: dict) -> None:
+    """Write ``bag/metadata.yaml`` atomically (a crash leaves the old one or the new one)."""
+    target = Path(bag) / "metadata.yaml"
+    tmp = target.with_suffix(".yaml.tmp")
+    with open(tmp, "w", encoding="utf8") as stream:
+        stream.write(dump_metadata(metadata))
+        stream.flush()
+        os.fsync(stream.fileno())
+    tmp.replace(target)

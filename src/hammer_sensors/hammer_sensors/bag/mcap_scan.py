@@ -10,6 +10,7 @@ No rclpy here.
 from __future__ import annotations
 
 import struct
+import zlib
 from dataclasses import dataclass
 from io import BytesIO
 from pathlib import Path
@@ -75,13 +76,25 @@ def _read_header(body: bytes) -> str:
     return str(stream.read(length), "utf-8")
 
 
-def _footer_ok(handle, size: int) -> bool:
+def _footer_ok(handle, size: int, data_end: int) -> bool:
+    """The footer is there, points at a summary after the data section, and the summary
+    passes its CRC (where the writer wrote one)."""
     if size < len(MAGIC) * 2 + FOOTER_BYTES:
         return False
     handle.seek(size - FOOTER_BYTES)
     tail = handle.read(FOOTER_BYTES)
-    return tail[-len(MAGIC):] == MAGIC and tail[0] == Opcode.FOOTER and \
-        struct.unpack_from("<Q", tail, 1)[0] == 20
+    if tail[-len(MAGIC):] != MAGIC or tail[0] != Opcode.FOOTER or \
+            struct.unpack_from("<Q", tail, 1)[0] != 20:
+        return False
+    summary_start, _, crc = struct.unpack_from("<QQI", tail, RECORD_HEADER)
+    if not data_end <= summary_start < size - FOOTER_BYTES:
+        return False
+    if crc:
+        handle.seek(summary_start)
+        covered = handle.read(size - FOOTER_BYTES - summary_start) + tail[:RECORD_HEADER + 16]
+        if zlib.crc32(covered) != crc:
+            return False
+    return True
 
 
 def scan(path: str | Path, report: ScanReport | None = None) -> Iterator[Record]:
@@ -153,6 +166,7 @@ def scan(path: str | Path, report: ScanReport | None = None) -> Iterator[Record]
                     yield record
             elif opcode == Opcode.DATA_END:
                 report.data_end = True
+                pos = record_end
                 break
             elif opcode in SUMMARY:
                 break  # a summary without a DataEnd: the data section is over
@@ -160,4 +174,4 @@ def scan(path: str | Path, report: ScanReport | None = None) -> Iterator[Record]
                 report.cut_at = pos  # not an MCAP record: damage; nothing after it is framed
                 break
             pos = record_end
-        report.footer_ok = report.data_end and _footer_ok(handle, size)
+        report.footer_ok = report.data_end and _footer_ok(handle, size, pos)

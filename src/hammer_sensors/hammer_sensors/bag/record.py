@@ -19,6 +19,7 @@ from typing import Mapping, Sequence
 from .errors import EXIT_BAD_INPUT, BagError
 from .qos import QosSpec, parse_qos_overrides
 from .selection import TopicSelection
+from .mcap_file import DEFAULT_FLUSH_PERIOD_S
 from .storage import COMPRESSION_MODES, STORAGES, StorageOptions, default_bag_name
 from .recorder_node import BagRecorder  # noqa: F401  (re-exported for embedding)
 
@@ -47,6 +48,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="split into a new file at this size (0: never)")
     parser.add_argument("-d", "--max-bag-duration", type=float, default=0.0, metavar="SECONDS",
                         help="split into a new file after this long (0: never)")
+    parser.add_argument("--flush-period", type=float, default=DEFAULT_FLUSH_PERIOD_S,
+                        metavar="SECONDS",
+                        help="MCAP: put the current chunk on disk at least this often, so a "
+                             "kill or power cut loses at most this much (default: %(default)s)")
     parser.add_argument("--start-paused", action="store_true",
                         help="start paused; resume with the resume service")
     parser.add_argument("--qos-profile-overrides-path", metavar="FILE",
@@ -78,7 +83,8 @@ def make_config(args: argparse.Namespace, now: _dt.datetime | None = None,
     options = StorageOptions(storage=args.storage, compression=args.compression,
                              compression_mode=args.compression_mode,
                              max_bytes=args.max_bag_size,
-                             max_duration_s=args.max_bag_duration)
+                             max_duration_s=args.max_bag_duration,
+                             flush_period_s=args.flush_period)
     overrides: dict[str, QosSpec] = {}
     if args.qos_profile_overrides_path:
         path = Path(args.qos_profile_overrides_path)

@@ -265,6 +265,11 @@ class BagWriter:
             self._file_end = timestamp_ns
         self._file_messages += 1
 
+    def flush(self) -> None:
+        """Put the current chunk on disk now (MCAP; a no-op for the other writers)."""
+        if self._mcap is not None:
+            self._mcap.flush()
+
     def flush_if_due(self) -> bool:
         """Put the current chunk on disk if it is older than the flush period (called by
         a timer, so the last messages of a quiet topic are not held back).  MCAP only."""

@@ -14,6 +14,12 @@ sampling rate: 12 x 250 Hz = 3000 messages/s, and 12 x 1 kHz = 12000 messages/s.
 - ``recorder_cross_process_lost_250hz`` / ``_1khz``: the same with the ``record``
   executable in its own process (DDS between), stopped with SIGINT; counts from the
   closed bag's metadata, checked against a full read.
+- ``recorder_reported_dropped_paced_1khz`` / ``recorder_cross_process_reported_dropped_1khz``:
+  what the recorder itself counted as dropped (publisher sequence gaps), the "never
+  silent" check; ``..._wall_over_schedule``: how long the 3 s schedule took, over 3 s.
+- ``recorder_sigkill_lost_s_1khz``: seconds of messages lost when ``record`` is killed
+  with SIGKILL at 1 kHz, after ``reindex`` (:func:`hammer_sensors.bag.crash_check.sigkill_loss`);
+  ``recorder_sigkill_readable_by``: how many of info, rosbags, mcap and play read it.
 - ``recorder_write_us_per_msg``: cost of the storage write alone (the per-message work
   of the subscription callback), MCAP, 100-byte messages.
 - ``recorder_bench_load_avg_1min``: the machine's load average when the figures were
@@ -109,6 +115,10 @@ def _in_process(mode: str, rate_hz: float = 250.0, seconds: float = 3.0) -> dict
                 for topic, pub in items:
                     pub.publish(msgs[topic])
                 published += len(items)
+                # Every node's callbacks get their turn between samples, as in the cell's
+                # executor (where the publishers are callbacks too), also when running late.
+                for _ in items:
+                    executor.spin_once(timeout_sec=0)
                 due = start + (k + 1) * period
                 while True:
                     left = due - time.perf_counter()
@@ -117,12 +127,13 @@ def _in_process(mode: str, rate_hz: float = 250.0, seconds: float = 3.0) -> dict
                     executor.spin_once(timeout_sec=min(left, 0.002))
             _spin_until(executor, lambda: sum(rec.counts().values()) >= published, 5.0)
         elapsed = time.perf_counter() - start
+        reported = sum(rec.dropped().values())
         summary = rec.close()
         with BagReader(tmp / "bag") as reader:
             read = sum(reader.verify().values())
         recorded = summary.message_count
         return {"published": published, "recorded": recorded, "read": read,
-                "seconds": elapsed, "rate": recorded / elapsed}
+                "seconds": elapsed, "rate": recorded / elapsed, "reported_dropped": reported}
     finally:
         for node in list(executor.get_nodes()):
             executor.remove_node(node)
@@ -162,6 +173,7 @@ def _cross_process(rate_hz: float, seconds: float = 3.0) -> dict:
             left = start + (k + 1) * period - time.perf_counter()
             if left > 0:
                 time.sleep(left)
+        elapsed = time.perf_counter() - start
         time.sleep(1.0)  # let the last samples arrive
         proc.send_signal(signal.SIGINT)
         proc.communicate(timeout=30)
@@ -169,9 +181,13 @@ def _cross_process(rate_hz: float, seconds: float = 3.0) -> dict:
             counts = reader.verify()
             listed = {t.name: t.count for t in reader.info.topics}
         assert counts == listed
+        import yaml
+        meta = yaml.safe_load((tmp / "bag" / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+        reported = int((meta.get("custom_data") or {}).get("dropped_messages", 0))
         mine = {t: counts.get(t, 0) for t in pubs if t != "/diagnostics"}
         published = n * len(mine)
-        return {"published": published, "recorded": sum(mine.values()), "returncode": proc.returncode}
+        return {"published": published, "recorded": sum(mine.values()), "returncode": proc.returncode,
+                "reported_dropped": reported, "seconds": elapsed}
     finally:
         if proc.poll() is None:
             proc.kill()
@@ -212,6 +228,8 @@ def bench_recorder() -> dict:
     paced_1k = _in_process("paced", 1000.0, 3.0)
     xp_250 = _cross_process(250.0)
     xp_1k = _cross_process(1000.0)
+    from hammer_sensors.bag.crash_check import sigkill_loss
+    crash = sigkill_loss(3.0, 1000.0)
     return {
         "recorder_throughput_ratio": round(burst["rate"] / cell_250, 3) if lossless else 0.0,
         "recorder_throughput_ratio_1khz": round(burst["rate"] / cell_1k, 3) if lossless else 0.0,
@@ -222,6 +240,16 @@ def bench_recorder() -> dict:
         "recorder_lost_paced_1khz": paced_1k["published"] - paced_1k["recorded"],
         "recorder_cross_process_lost_250hz": xp_250["published"] - xp_250["recorded"],
         "recorder_cross_process_lost_1khz": xp_1k["published"] - xp_1k["recorded"],
+        # What the recorder itself reported dropped (never silent: equal to the loss above
+        # on topics with one publisher; /diagnostics has several and is not counted).
+        "recorder_reported_dropped_paced_1khz": paced_1k["reported_dropped"],
+        "recorder_cross_process_reported_dropped_1khz": xp_1k["reported_dropped"],
+        # Wall time the 3 s schedule took (1.0: real time; more: the process was starved).
+        "recorder_paced_1khz_wall_over_schedule": round(paced_1k["seconds"] / 3.0, 3),
+        "recorder_cross_process_1khz_wall_over_schedule": round(xp_1k["seconds"] / 3.0, 3),
+        # record killed with SIGKILL at 1 kHz (crash_check.sigkill_loss): what the bag lost.
+        "recorder_sigkill_lost_s_1khz": crash["lost_s"] if not crash["error"] else -1.0,
+        "recorder_sigkill_readable_by": len(crash["readable_by"]),
         "recorder_write_us_per_msg": round(_write_cost(), 2),
         # Other work on the machine starves a separate recorder process (the figures
         # above that involve DDS between processes depend on it).

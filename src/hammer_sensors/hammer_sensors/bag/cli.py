@@ -48,15 +48,26 @@ def fail(prog: str, message: str, code: int = EXIT_BAD_INPUT) -> int:
 
 
 def run_until_done(prog: str, argv: list[str], build: Callable[[object], object],
-                   done: Callable[[object], bool] = lambda node: False) -> int:
+                   done: Callable[[object], bool] = lambda node: False,
+                   realtime_default: int = 0) -> int:
     """Start rclpy with ``argv``'s ROS arguments, build the node, spin until ``done(node)``,
-    SIGINT or SIGTERM; ``close()`` and destroy the node whatever happened."""
+    SIGINT or SIGTERM; ``close()`` and destroy the node whatever happened.
+
+    ``realtime_default`` > 0: the whole process (the middleware's threads too, started
+    after this) runs under SCHED_FIFO at that priority, or $HAMMER_RT_PRIORITY, where
+    permitted; the node logs which."""
     import rclpy
     from rclpy.executors import ExternalShutdownException
 
     from hammer_msgs_py.errors import ContractError
-    from hammer_msgs_py.runtime import init_ros, make_executor
+    from hammer_msgs_py.runtime import (apply_realtime_priority, init_ros, make_executor,
+                                        realtime_priority_setting)
 
+    try:
+        priority = realtime_priority_setting(realtime_default)
+    except ValueError as exc:
+        return fail(prog, str(exc))
+    realtime = apply_realtime_priority(priority)
     try:
         stop = init_ros(argv)
     except Exception as exc:
@@ -68,6 +79,11 @@ def run_until_done(prog: str, argv: list[str], build: Callable[[object], object]
             node = build(None)
         except (BagError, ContractError) as exc:
             return fail(prog, str(exc))
+        if realtime:
+            node.get_logger().info(f"running under SCHED_FIFO priority {priority}")
+        elif priority > 0:
+            node.get_logger().warning(f"SCHED_FIFO priority {priority} not permitted here: normal "
+                                      "scheduling (run as root or with CAP_SYS_NICE)")
         try:
             executor = make_executor()  # the runtime's default kind (HAMMER_EXECUTOR)
         except Exception:  # EventsExecutor needs a real stderr (faulthandler)

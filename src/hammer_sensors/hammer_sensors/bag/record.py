@@ -24,6 +24,10 @@ from .storage import COMPRESSION_MODES, STORAGES, StorageOptions, default_bag_na
 from .recorder_node import BagRecorder  # noqa: F401  (re-exported for embedding)
 
 PROG = "record"
+# The recorder process (and its middleware threads) under SCHED_FIFO where permitted, so a
+# loaded machine does not starve it past its queues; below the control path, so it never
+# delays the loop.  $HAMMER_RT_PRIORITY overrides (0: normal scheduling).
+RECORDER_RT_PRIORITY_BELOW_CONTROL = 10
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -116,7 +120,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return BagRecorder(config.output, config.selection, config.options,
                            qos_overrides=config.qos_overrides, start_paused=config.start_paused)
 
-    return run_until_done(PROG, full, build)
+    from hammer_msgs_py.runtime import CONTROL_PATH_RT_PRIORITY
+    return run_until_done(PROG, full, build,
+                          realtime_default=CONTROL_PATH_RT_PRIORITY - RECORDER_RT_PRIORITY_BELOW_CONTROL)
 
 
 if __name__ == "__main__":

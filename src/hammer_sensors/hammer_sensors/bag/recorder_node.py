@@ -102,6 +102,7 @@ class BagRecorder(ClosesOnShutdown, PauseServices, Node):
         writer = self._writer
         assert writer is not None
         self._clock = self.get_clock()
+        self._choose_stamp()
         self.context.on_shutdown(self._on_context_shutdown)
 
         self.create_service(Trigger, Services.RECORDER_PAUSE, self._on_pause)
@@ -196,7 +197,6 @@ class BagRecorder(ClosesOnShutdown, PauseServices, Node):
 
     def _make_callback(self, index: int, cls, tracker: SequenceTracker, holder: list):
         write = self._writer.write  # type: ignore[union-attr]
-        clock = self._clock
         untracked = tracker.untracked_message
         tracked = tracker.tracked
 
@@ -205,7 +205,8 @@ class BagRecorder(ClosesOnShutdown, PauseServices, Node):
             if self.paused or self._closed:
                 return
             try:
-                write(index, clock.now().nanoseconds, data)
+                stamp = self._stamp
+                write(index, stamp(), data)
                 handle = holder[0].handle
                 with handle:  # the rest of the backlog, with the publisher's sequence numbers
                     for _ in range(DRAIN_LIMIT):
@@ -213,16 +214,23 @@ class BagRecorder(ClosesOnShutdown, PauseServices, Node):
                         if taken is None:
                             break
                         data, info = taken
-                        write(index, clock.now().nanoseconds, data)
+                        write(index, stamp(), data)
                         tracked(info.get("publication_sequence_number"))
             except Exception:
                 self.report.count("write_errors")
                 raise
         return on_message
 
+    def _choose_stamp(self) -> None:
+        """The message timestamp: the node clock's time.  Without sim time that is the
+        system clock, read directly (a tenth of the cost of ``Clock.now()``)."""
+        clock = self._clock
+        self._stamp = (lambda: clock.now().nanoseconds) if clock.ros_time_is_active else time.time_ns
+
     def _on_flush_timer(self) -> None:
         if self._closed or self._writer is None:
             return
+        self._choose_stamp()  # use_sim_time may have been switched
         self._writer.flush_if_due()
         now = time.monotonic()
         if now < self._next_drop_warning:

@@ -68,6 +68,22 @@ def _cell_publishers(node):
     return pubs, msgs
 
 
+class _ControlPathPriority:
+    """The publishing thread under SCHED_FIFO at the control path's priority (where
+    permitted), as the realtime cell's nodes run; the normal policy again afterwards so the
+    other benchmarks in this process are not affected.  ``active`` says if it applied."""
+
+    def __enter__(self):
+        from hammer_msgs_py.runtime import CONTROL_PATH_RT_PRIORITY, apply_realtime_priority
+        self.active = apply_realtime_priority(CONTROL_PATH_RT_PRIORITY)
+        return self
+
+    def __exit__(self, *exc):
+        if self.active:
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        return False
+
+
 def _spin_until(executor, predicate, timeout_s):
     deadline = time.monotonic() + timeout_s
     while not predicate():
@@ -111,20 +127,21 @@ def _in_process(mode: str, rate_hz: float = 250.0, seconds: float = 3.0) -> dict
         else:  # paced: one sample of every topic per period, in real time
             period = 1.0 / rate_hz
             n = int(rate_hz * seconds)
-            for k in range(n):
-                for topic, pub in items:
-                    pub.publish(msgs[topic])
-                published += len(items)
-                # Every node's callbacks get their turn between samples, as in the cell's
-                # executor (where the publishers are callbacks too), also when running late.
-                for _ in items:
-                    executor.spin_once(timeout_sec=0)
-                due = start + (k + 1) * period
-                while True:
-                    left = due - time.perf_counter()
-                    if left <= 0:
-                        break
-                    executor.spin_once(timeout_sec=min(left, 0.002))
+            with _ControlPathPriority():
+                for k in range(n):
+                    for topic, pub in items:
+                        pub.publish(msgs[topic])
+                    published += len(items)
+                    # Every node's callbacks get their turn between samples, as in the cell's
+                    # executor (where the publishers are callbacks too), also when running late.
+                    for _ in items:
+                        executor.spin_once(timeout_sec=0)
+                    due = start + (k + 1) * period
+                    while True:
+                        left = due - time.perf_counter()
+                        if left <= 0:
+                            break
+                        executor.spin_once(timeout_sec=min(left, 0.002))
             _spin_until(executor, lambda: sum(rec.counts().values()) >= published, 5.0)
         elapsed = time.perf_counter() - start
         reported = sum(rec.dropped().values())
@@ -166,14 +183,15 @@ def _cross_process(rate_hz: float, seconds: float = 3.0) -> dict:
         time.sleep(0.5)
         items = list(pubs.items())
         period, n = 1.0 / rate_hz, int(rate_hz * seconds)
-        start = time.perf_counter()
-        for k in range(n):
-            for topic, pub in items:
-                pub.publish(msgs[topic])
-            left = start + (k + 1) * period - time.perf_counter()
-            if left > 0:
-                time.sleep(left)
-        elapsed = time.perf_counter() - start
+        with _ControlPathPriority():
+            start = time.perf_counter()
+            for k in range(n):
+                for topic, pub in items:
+                    pub.publish(msgs[topic])
+                left = start + (k + 1) * period - time.perf_counter()
+                if left > 0:
+                    time.sleep(left)
+            elapsed = time.perf_counter() - start
         time.sleep(1.0)  # let the last samples arrive
         proc.send_signal(signal.SIGINT)
         proc.communicate(timeout=30)

@@ -15,7 +15,7 @@ from std_msgs.msg import Float64
 from bag_helpers import exe, metadata_counts, read_mcap, read_rosbags, sub_env, write_bag
 from conftest import spin_until
 from hammer_msgs_py.names import Topics
-from hammer_sensors.bag import info, play, record
+from hammer_sensors.bag import info, play, record, reindex
 from hammer_sensors.bag.reader import BagReader
 
 
@@ -27,7 +27,7 @@ def one_line_error(capsys, prog: str) -> str:
     return err
 
 
-@pytest.mark.parametrize("main", [record.main, play.main, info.main])
+@pytest.mark.parametrize("main", [record.main, play.main, info.main, reindex.main])
 def test_help_exits_zero(main, capsys):
     with pytest.raises(SystemExit) as exit_info:
         main(["prog", "--help"])

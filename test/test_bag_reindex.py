@@ -129,7 +129,7 @@ def test_killed_bag_is_rebuilt_with_every_flushed_chunk(tmp_path, compression, c
     assert not (bag / "metadata.yaml").exists()
     with pytest.raises(BagError, match="metadata.yaml is missing"):
         BagReader(bag)
-    assert reindex_cli.main([str(bag)]) == 0
+    assert reindex_cli.main(["reindex", str(bag)]) == 0
     out = capsys.readouterr().out
     assert "500 messages on 2 topic(s)" in out and "was missing" in out and "rewritten" in out
     assert numbers(bag) == list(range(500))  # the flushed chunks, nothing of the unflushed 30
@@ -264,7 +264,7 @@ def test_bad_input_is_refused_with_one_line(tmp_path, capsys, case, reason):
         (target / "bag_0.mcap").write_bytes((good / "live_0.mcap").read_bytes()[:12])
     elif case == "sqlite3":
         (target / "bag_0.db3").write_bytes(b"SQLite format 3\x00")
-    assert reindex_cli.main([str(target)]) == 2
+    assert reindex_cli.main(["reindex", str(target)]) == 2
     captured = capsys.readouterr()
     lines = captured.err.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("reindex: error: ") and reason in lines[0]

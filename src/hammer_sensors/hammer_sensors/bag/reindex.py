@@ -297,12 +297,13 @@ def reindex(bag: str | Path) -> ReindexReport:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """``argv`` as ``sys.argv`` (the program name first), like the other bag executables."""
     parser = argparse.ArgumentParser(
         prog=PROG, description="Rebuild a bag's metadata.yaml and MCAP indexes from the files "
         "on disk (after a crash, a kill or a lost metadata.yaml); damaged or truncated tails are "
         "cut at the last complete chunk and reported.")
     parser.add_argument("bag", metavar="BAG", help="the bag directory")
-    args = parser.parse_args(argv)
+    args = parser.parse_args(None if argv is None else list(argv)[1:])
     try:
         report = reindex(args.bag)
     except BagError as exc:

@@ -105,10 +105,18 @@ def test_control_path_nodes_take_sched_fifo_by_default_where_permitted(tmp_path)
         os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
     except PermissionError:
         permitted = False
-    code = ("import os, sys, threading, time\n"
+    # The report waits for the node to start spinning (run_node sets the policy just before),
+    # however long a loaded machine takes to get there: no fixed sleep to race.
+    code = ("import os, sys, threading\n"
             "from hammer_msgs_py import runtime\n"
+            "spinning = threading.Event()\n"
+            "spin = runtime.spin_until_shutdown\n"
+            "def spin_and_tell(*args, **kwargs):\n"
+            "    spinning.set()\n"
+            "    return spin(*args, **kwargs)\n"
+            "runtime.spin_until_shutdown = spin_and_tell\n"
             "def report():\n"
-            "    time.sleep(4.0)\n"
+            "    spinning.wait(50.0)\n"
             "    main_thread = threading.main_thread().native_id  # the policy is per thread\n"
             "    print(os.sched_getscheduler(main_thread) == os.SCHED_FIFO, flush=True)\n"
             "    os.kill(os.getpid(), 2)\n"

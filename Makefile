@@ -1,7 +1,7 @@
 # One-command set-up, test, run and bench for the forging cell.
 #   make run    set up everything, then run the paper's experiments in the simulated cell
 #   make test   set up everything, then run the whole test suite
-#   make setup  only the set-up (.venv, pinned requirements, colcon build into install/)
+#   make setup  only the set-up (.venv, pinned requirements, Chromium for the page's test, colcon build)
 #   make bench  set up, then run the benchmarks into results/bench.json
 # Every step is skipped when it is already up to date.
 
@@ -11,17 +11,34 @@ VPY := $(VENV)/bin/python
 SRC_PATH := src/hammer_msgs_py:src/hammer_plant:src/hammer_sensors:src/hammer_control
 REQ_STAMP := $(VENV)/.requirements-installed
 BUILD_STAMP := install/.colcon-built
-SOURCES := $(shell find src -type f \( -name '*.py' -o -name 'package.xml' -o -name 'setup.cfg' -o -name '*.yaml' \) -not -path '*/__pycache__/*' 2>/dev/null) $(wildcard src/*/resource/*)
+SOURCES := $(shell find src -type f \( -name '*.py' -o -name 'package.xml' -o -name 'setup.cfg' -o -name '*.yaml' -o -path '*/static/*' \) -not -path '*/__pycache__/*' 2>/dev/null) $(wildcard src/*/resource/*)
 # A private DDS domain and localhost-only discovery for anything make starts.
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 export MPLBACKEND ?= Agg
 
-.PHONY: setup test run bench docs results-doc tune clean help
+.PHONY: setup browser test run bench docs results-doc tune clean help hmi-screenshots
 
 help:
 	@sed -n '2,7p' Makefile
 
-setup: $(BUILD_STAMP)
+setup: browser $(BUILD_STAMP)
+
+# The operator page's test (test/test_hmi_browser.py) drives Debian's Chromium through its
+# driver: installed here when missing and make runs as root (as CI does), else a clear stop.
+BROWSER_FILES := /usr/bin/chromium /usr/bin/chromedriver
+browser:
+	@missing=0; for f in $(BROWSER_FILES); do [ -x $$f ] || missing=1; done; \
+	if [ $$missing = 0 ]; then exit 0; fi; \
+	if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
+		echo "apt-get install chromium chromium-driver (for the operator page's browser test)"; \
+		mkdir -p build; \
+		(apt-get update -q && DEBIAN_FRONTEND=noninteractive apt-get install -y -q chromium chromium-driver) \
+			>build/apt.out 2>&1 || { cat build/apt.out; exit 1; }; \
+	else \
+		echo "make setup: the operator page's test needs Chromium and its driver ($(BROWSER_FILES))." >&2; \
+		echo "  Install them as root, then run make again:  apt-get install -y chromium chromium-driver" >&2; \
+		exit 1; \
+	fi
 
 $(VPY):
 	$(PYTHON) -m venv $(VENV)

@@ -13,6 +13,8 @@ setup(
         ('share/' + package_name, ['package.xml']),
         ('share/' + package_name + '/config', glob('config/*.yaml')),
     ],
+    # The operator page's files (HTML, JS, CSS, the vendored plot library and its licence).
+    package_data={package_name: ['hmi/static/*.*', 'hmi/static/vendor/*/*']},
     install_requires=['setuptools'],
     zip_safe=True,
     maintainer='Forging cell maintainers',
@@ -24,7 +26,8 @@ setup(
             'controller = hammer_control.controller_node:main',
             'planner = hammer_control.planner.planner_node:main',
             'cell = hammer_control.cell.main:main',
-            'cellctl = hammer_control.cell.ctl:main'
+            'cellctl = hammer_control.cell.ctl:main',
+            'hmi = hammer_control.hmi.node:main'
         ],
     },
 )

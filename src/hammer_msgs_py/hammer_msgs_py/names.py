@@ -102,3 +102,4 @@ class Nodes:
     HANDLE_TELEOP = "handle_teleop"
     RECORDER = "recorder"
     PLAYER = "player"
+    HMI = "hmi"

@@ -72,9 +72,13 @@ class CellClient:
             self.wait(lambda: False, 0.2)
         return False, message
 
-    def disarm(self, timeout_s: float = 10.0) -> tuple[bool, str]:
-        result = self._call(self._arm, SetBool.Request(data=False), timeout_s)
+    def set_armed(self, armed: bool, timeout_s: float = 10.0) -> tuple[bool, str]:
+        """One call of the arm service (no retry): the controller's answer."""
+        result = self._call(self._arm, SetBool.Request(data=armed), timeout_s)
         return (False, "no answer from the arm service") if result is None else (result.success, result.message)
+
+    def disarm(self, timeout_s: float = 10.0) -> tuple[bool, str]:
+        return self.set_armed(False, timeout_s)
 
     def trigger(self, service: str, timeout_s: float = 10.0) -> tuple[bool, str]:
         result = self._call(self._triggers[service], Trigger.Request(), timeout_s)
@@ -102,10 +106,16 @@ class CellClient:
 
     def planner_parameter(self, name: str, timeout_s: float = 10.0):
         """The planner's current value of parameter ``name`` (None if it does not answer)."""
-        response = self._call(self._get_planner_parameters, GetParameters.Request(names=[name]), timeout_s)
-        if response is None or not response.values:
-            return None
-        return Parameter.from_parameter_msg(ParameterMsg(name=name, value=response.values[0])).value
+        return self.planner_parameters([name], timeout_s).get(name)
+
+    def planner_parameters(self, names, timeout_s: float = 10.0) -> dict:
+        """The planner's current values of ``names`` in one call ({} if it does not answer)."""
+        names = list(names)
+        response = self._call(self._get_planner_parameters, GetParameters.Request(names=names), timeout_s)
+        if response is None or len(response.values) != len(names):
+            return {}
+        return {name: Parameter.from_parameter_msg(ParameterMsg(name=name, value=value)).value
+                for name, value in zip(names, response.values)}
 
     def counters(self, node_name: str) -> dict[str, str]:
         status = self.diagnostics.get(node_name)

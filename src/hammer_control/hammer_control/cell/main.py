@@ -6,7 +6,8 @@ paper's three experiments is run with TC, PID (paper gains), PID (tuned) and fuz
 Results go to results/<timestamp>/ (results/latest links to it).
 
 Realtime (--realtime): the same graph against the wall clock, until Ctrl-C, for driving by
-hand from other terminals (arm, handle, planner strike, record).
+hand from the operator's page (hmi, on http://127.0.0.1:8080/ unless --no-hmi) or from
+other terminals (arm, handle, planner strike, record).
 """
 from __future__ import annotations
 
@@ -25,6 +26,8 @@ DEFAULT_RESULTS = Path(os.environ.get("HAMMER_RESULTS_DIR", "results"))
 def _add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--realtime", action="store_true",
                         help="run the graph against the wall clock until Ctrl-C")
+    parser.add_argument("--no-hmi", action="store_true",
+                        help="realtime: do not start the operator's page (hmi) beside the cell")
     parser.add_argument("--experiments", nargs="+", default=[e.name for e in EXPERIMENTS],
                         choices=[e.name for e in EXPERIMENTS], metavar="NAME",
                         help="experiments to run (default: step constant fast)")
@@ -45,7 +48,7 @@ def main(argv=None) -> int:
     if args.realtime:
         from .realtime import run_realtime
 
-        return run_realtime(argv, sample_rate_hz=args.sample_rate_hz)
+        return run_realtime(argv, sample_rate_hz=args.sample_rate_hz, with_hmi=not args.no_hmi)
     from .suite import run_suite
 
     return run_suite(experiments=args.experiments, controllers=args.controllers,

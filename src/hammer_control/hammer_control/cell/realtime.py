@@ -1,10 +1,12 @@
 """``cell --realtime``: the cell against the wall clock, until Ctrl-C.
 
-Two processes.  This one runs the control path, plant_sim -> sensor_driver -> controller,
-on one executor and nothing else; the planner runs in a process of its own, started and
-stopped here.  The planner's work on a strike (inverting the energy model, planning the
-cycle: tens of milliseconds of Python) would otherwise run in a callback beside the plant's
-sample timer, and a late sample trips the controller's watchdog (docs/ARCHITECTURE.md).
+Three processes.  This one runs the control path, plant_sim -> sensor_driver -> controller,
+on one executor and nothing else; the planner and the operator's page (hmi) run in
+processes of their own, started and stopped here.  The planner's work on a strike
+(inverting the energy model, planning the cycle: tens of milliseconds of Python) would
+otherwise run in a callback beside the plant's sample timer, and a late sample trips the
+controller's watchdog (docs/ARCHITECTURE.md); the page's server and its JSON are kept off
+the control path for the same reason.
 """
 from __future__ import annotations
 
@@ -25,14 +27,15 @@ from .experiments import ControllerSetup
 from .runner import build_graph
 
 PLANNER_MODULE = "hammer_control.planner.planner_node"
-PLANNER_STOP_TIMEOUT_S = 10.0
+HMI_MODULE = "hammer_control.hmi.node"
+CHILD_STOP_TIMEOUT_S = 10.0
 # The billet the cell forges: plant_sim's own default.
 CELL_WORKPIECE_HEIGHT_M = next(p.default for p in PLANT_SIM_PARAMS if p.name == "initial_workpiece_height_m")
 
 HOW_TO_DRIVE = """\
-cell (realtime): plant_sim, sensor_driver, controller ({mode}) in this process; planner in process {planner_pid}.
+cell (realtime): plant_sim, sensor_driver, controller ({mode}) in this process; {children}.
 The controller starts disarmed (valve at its safe state: the ram rises to the top stop).
-From another terminal (. install/setup.sh first):
+{page}From another terminal (. install/setup.sh first):
   install/hammer_control/lib/hammer_control/cellctl arm          # then estop / reset / disarm
   install/hammer_control/lib/hammer_control/cellctl strike       # run the planner's blow program
   install/hammer_sensors/lib/hammer_sensors/handle_teleop --ros-args -p mode:=keyboard
@@ -47,20 +50,31 @@ def ros_arguments(argv) -> list[str]:
     return argv[argv.index("--ros-args"):] if "--ros-args" in argv else []
 
 
-def start_planner(argv) -> subprocess.Popen:
-    """The planner in its own process, with the cell's ROS arguments (its parameters).
+def start_child(module: str, argv) -> subprocess.Popen:
+    """A node of the cell (planner, hmi) in its own process, with the cell's ROS arguments.
 
     It keeps the normal scheduling policy and every CPU: its work is off the control path and
     must not compete with it for the loop's core (this process takes SCHED_FIFO, by default,
     and any HAMMER_CPU_AFFINITY only after starting it).
     """
     env = {k: v for k, v in os.environ.items() if k not in (RT_PRIORITY_ENV, CPU_AFFINITY_ENV)}
-    return subprocess.Popen([sys.executable, "-m", PLANNER_MODULE, *ros_arguments(argv)], env=env)
+    return subprocess.Popen([sys.executable, "-m", module, *ros_arguments(argv)], env=env)
+
+
+def page_url() -> str:
+    """Where the hmi serves the page with its default parameters."""
+    from hammer_msgs_py.params_hmi import HMI_PARAMS
+
+    defaults = {p.name: p.default for p in HMI_PARAMS}
+    return f"http://{defaults['bind_address']}:{defaults['port']}/"
 
 
 def run_realtime(argv, *, sample_rate_hz: float = 250.0, mode: str = "fuzzy_pid",
-                 bag_path=None) -> int:
-    planner = start_planner(argv)  # before this process takes its CPUs and priority
+                 bag_path=None, with_hmi: bool = True) -> int:
+    # Both before this process takes its CPUs and priority.
+    children = {"planner": start_child(PLANNER_MODULE, argv)}
+    if with_hmi:
+        children["hmi"] = start_child(HMI_MODULE, argv)
     nodes = []
     try:
         try:
@@ -82,19 +96,25 @@ def run_realtime(argv, *, sample_rate_hz: float = 250.0, mode: str = "fuzzy_pid"
             if not enter_realtime(priority) and priority > 0:
                 logger.warning(f"SCHED_FIFO priority {priority} not permitted here: "
                                "normal scheduling (run as root or with CAP_SYS_NICE)")
-            print(HOW_TO_DRIVE.format(mode=mode, planner_pid=planner.pid), flush=True)
-            planner_reported = False
+            page = (f"The operator's page (hmi): {page_url()} unless its -p port:=N says otherwise.\n"
+                    if with_hmi else "")
+            print(HOW_TO_DRIVE.format(
+                mode=mode, page=page,
+                children="; ".join(f"{name} in process {proc.pid}" for name, proc in children.items())),
+                flush=True)
+            ended = set()
             while rclpy.ok() and not stop.requested:
                 executor.spin_once(timeout_sec=0.1)
-                if not planner_reported and planner.poll() is not None:
-                    planner_reported = True
-                    logger.error(f"planner process ended (exit {planner.returncode}); the control "
-                                 "loop keeps running; restart it with `ros2 run hammer_control planner`")
+                for name, proc in children.items():
+                    if name not in ended and proc.poll() is not None:
+                        ended.add(name)
+                        logger.error(f"{name} process ended (exit {proc.returncode}); the control "
+                                     f"loop keeps running; restart it with `ros2 run hammer_control {name}`")
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
         finally:
             close_nodes(executor, nodes)
             rclpy.try_shutdown()
     finally:
-        stop_processes([planner], timeout_s=PLANNER_STOP_TIMEOUT_S)
+        stop_processes(list(children.values()), timeout_s=CHILD_STOP_TIMEOUT_S)
     return 0

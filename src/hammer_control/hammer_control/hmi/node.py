@@ -1,0 +1,264 @@
+"""``hmi``: the operator's monitoring and control page, served on localhost.
+
+The upper computer of the cell: ram height against its reference, valve current and servo
+position live; the blow log with its rate and the forge-to-pass progress; the controller's
+state and every node's diagnostics; arm, estop, the planner's program, strike. It talks
+to the cell only through the contract (the services, planner parameters and topics of
+hammer_msgs_py, through CellClient), so it can do nothing that cellctl or the ROS CLI
+cannot. Its estop button is a service call, not a safety device.
+"""
+from __future__ import annotations
+
+import collections
+import concurrent.futures
+import json
+import queue
+import sys
+import time
+from typing import Any
+
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from std_msgs.msg import Float64MultiArray
+
+from hammer_msgs_py import ContractError, Nodes, Services, Topics
+from hammer_msgs_py.adapters import ControllerStatus
+from hammer_msgs_py.diagnostics import OK, WARN, DiagnosticReport, status_counters
+from hammer_msgs_py.parameters import declare
+from hammer_msgs_py.params_hmi import HMI_PARAMS
+from hammer_msgs_py.qos import SAMPLE_QOS
+from hammer_msgs_py.runtime import attach_diagnostics
+
+from ..cell.client import CellClient
+from . import core
+from .server import PageServer
+
+# Highest sample rate of the contract: the history buffer holds history_s at this rate.
+MAX_SAMPLE_RATE_HZ = 1000.0
+# How often the planner's parameters are read again (someone may set them with the CLI).
+PLANNER_REFRESH_S = 2.0
+# Longest a service call made for the page may wait (the page shows "no answer" then).
+CALL_TIMEOUT_S = 5.0
+TRIGGERS = {"estop": Services.ESTOP, "reset": Services.RESET, "strike": Services.STRIKE,
+            "stop": Services.STOP}
+
+
+class _PageClient(CellClient):
+    """CellClient that tells the node when a blow or a diagnostics report came in."""
+
+    def __init__(self, node, executor, changed: set) -> None:
+        super().__init__(node, executor)
+        self._changed = changed
+
+    def _on_blow(self, msg) -> None:
+        super()._on_blow(msg)
+        self._changed.add("blows")
+
+    def _on_diagnostics(self, msg) -> None:
+        super()._on_diagnostics(msg)
+        self._changed.add("diagnostics")
+
+
+class HmiNode(Node):
+    def __init__(self) -> None:
+        super().__init__(Nodes.HMI)
+        self.values = declare(self, HMI_PARAMS)
+        self.report = DiagnosticReport(Nodes.HMI)
+        self.batcher = core.SampleBatcher()
+        self.history: collections.deque = collections.deque(
+            maxlen=int(self.values["history_s"] * MAX_SAMPLE_RATE_HZ))
+        self.commands: queue.SimpleQueue = queue.SimpleQueue()
+        self.changed: set[str] = set()
+        self.planner: dict[str, Any] = {}
+        self._planner_read_s = -float("inf")
+        self.client: CellClient | None = None
+        self.server = PageServer(self.values["bind_address"], self.values["port"], self.submit,
+                                 self._blow_log_csv)
+        self.create_subscription(Float64MultiArray, Topics.CONTROLLER_STATUS, self._on_status,
+                                 SAMPLE_QOS, raw=True)
+        wall = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(self.values["push_period_s"], self._push, clock=wall)
+        attach_diagnostics(self, self._reports, self.values["diagnostics_period_s"])
+
+    def attach(self, executor) -> None:
+        """The contract's client, spun by ``executor`` (it waits for service answers)."""
+        self.client = _PageClient(self, executor, self.changed)
+
+    # ------------------------------------------------------------------ from the cell
+    def _on_status(self, raw: bytes) -> None:
+        try:
+            status = ControllerStatus.from_bytes(raw)
+        except ContractError as err:
+            self.report.count("statuses_refused")
+            self.get_logger().warning(f"controller status refused: {err}", throttle_duration_sec=5.0)
+            return
+        self.report.count("statuses")
+        self.batcher.add(status, time.monotonic())
+        self.history.append((status.sample_time_s, status.measured_m, status.reference_m,
+                             status.output_ma, status.servo_measured_m))
+
+    def _safety(self) -> str | None:
+        status = self.client.diagnostics.get(Nodes.CONTROLLER) if self.client else None
+        return None if status is None else status_counters(status).get("safety")
+
+    def _push(self) -> None:
+        if self.client is None:
+            return
+        tick = core.tick_message(self.batcher, time.monotonic(), self.values["status_timeout_s"],
+                                 self._safety())
+        tick["sent_s"] = core.now_wall_s()
+        self.server.broadcast(json.dumps(tick))
+        if "diagnostics" in self.changed:
+            self.changed.discard("diagnostics")
+            self.server.broadcast(self._diagnostics_text())
+        if "blows" in self.changed:
+            self.changed.discard("blows")
+            self.server.broadcast(self._blows_text())
+        self.report.count("pushes")
+
+    def _diagnostics_text(self) -> str:
+        return json.dumps({"type": "diagnostics", "nodes": core.diagnostics_rows(self.client.diagnostics)})
+
+    def _blows_text(self) -> str:
+        return json.dumps(core.blows_message(self.client.blows, self.planner))
+
+    def _planner_text(self) -> str:
+        return json.dumps({"type": "planner", "values": self.planner})
+
+    def _blow_log_csv(self) -> str:
+        return core.blow_log_csv(list(self.client.blows) if self.client else [])
+
+    # ------------------------------------------------------------------ from the page
+    def submit(self, command: str, payload: dict) -> concurrent.futures.Future:
+        """From the web thread: run ``command`` in the ROS thread; the future has its answer."""
+        future: concurrent.futures.Future = concurrent.futures.Future()
+        self.commands.put((command, payload, future))
+        return future
+
+    def run_commands(self) -> None:
+        """In the ROS thread, between executor spins: the page's commands, in order."""
+        while True:
+            try:
+                command, payload, future = self.commands.get_nowait()
+            except queue.Empty:
+                break
+            try:
+                result = self._run(command, payload)
+            except Exception as err:  # the page gets the reason; the node goes on
+                result = (False, f"{command}: {type(err).__name__}: {err}")
+            if command != "snapshot":
+                self.report.count("commands")
+                if not result[0]:
+                    self.report.count("commands_refused")
+                self.get_logger().info(f"page: {command} {payload or ''} -> "
+                                       f"{'ok' if result[0] else 'failed'}: {result[1]}")
+            future.set_result(result)
+        if time.monotonic() - self._planner_read_s > PLANNER_REFRESH_S:
+            self._refresh_planner()
+
+    def _run(self, command: str, payload: dict):
+        client = self.client
+        if command == "snapshot":
+            return self._snapshot()
+        if command in ("arm", "disarm"):
+            return client.set_armed(command == "arm", CALL_TIMEOUT_S)
+        if command in TRIGGERS:
+            return client.trigger(TRIGGERS[command], CALL_TIMEOUT_S)
+        if command == "planner":
+            try:
+                request = core.planner_request(payload)
+            except ValueError as err:
+                return False, str(err)
+            if not request:
+                return False, "nothing to set: every field is blank"
+            ok, reason = client.set_planner(CALL_TIMEOUT_S, **request)
+            self._refresh_planner()
+            if ok:
+                return True, "set " + ", ".join(f"{k}={v}" for k, v in request.items())
+            # rclpy's type refusal does not name the field: say which text was not a number.
+            texts = [f"{k}={v!r} is not a number" for k, v in request.items()
+                     if isinstance(v, str) and not isinstance(core.PLANNER_SPECS[k].default, str)]
+            return False, f"refused: {reason}" + (f" ({'; '.join(texts)})" if texts else "")
+        return False, f"unknown command {command!r}"
+
+    def _refresh_planner(self) -> None:
+        self._planner_read_s = time.monotonic()
+        values = self.client.planner_parameters(core.PLANNER_READ, timeout_s=0.5)
+        if values and values != self.planner:
+            self.planner = values
+            self.server.broadcast(self._planner_text())
+            self.server.broadcast(self._blows_text())  # the progress bar reads the target
+
+    def _snapshot(self) -> list[str]:
+        """What a page that just connected needs: config, planner, diagnostics, blows and
+        the plots' history."""
+        config = core.config_message(self.values["history_s"], self.values["status_timeout_s"])
+        newest = self.history[-1][0] if self.history else 0.0
+        rows = [r for r in self.history if r[0] >= newest - self.values["history_s"]]
+        history = {"type": "history", "samples": {
+            name: [round(r[i], 7) for r in rows] for i, name in enumerate(core.SampleBatcher.SERIES)}}
+        return [json.dumps(config), self._planner_text(), self._diagnostics_text(),
+                self._blows_text(), json.dumps(history)]
+
+    # ------------------------------------------------------------------ diagnostics
+    def _reports(self):
+        r = self.report
+        r.values["url"] = self.server.url if self.server.port is not None else ""
+        r.values["pages_connected"] = str(self.server.client_count)
+        r.counters["pages_dropped"] = self.server.dropped_clients
+        if self.client is not None:
+            r.counters["blows"] = len(self.client.blows)
+            r.counters["blows_refused"] = self.client.blows_refused
+        age = self.batcher.status_age_s(time.monotonic())
+        if age is None or age > self.values["status_timeout_s"]:
+            r.set(WARN, "no controller status" if age is None else f"no controller status for {age:.1f} s")
+        else:
+            r.set(OK, f"serving {r.values['url']}, {self.server.client_count} page(s) connected")
+        return [r]
+
+
+def _add_arguments(_parser) -> None:
+    pass
+
+
+def main(argv=None) -> int:
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+
+    from hammer_msgs_py.runtime import close_node, init_ros, make_executor, parse_args
+
+    _args, argv = parse_args("hmi", __doc__.strip().splitlines()[0], argv, _add_arguments)
+    stop = init_ros(argv)
+    node = None
+    try:
+        try:
+            node = HmiNode()
+        except ContractError as err:
+            print(f"hmi: refused parameter: {err}", file=sys.stderr)
+            return 2
+        executor = make_executor()
+        executor.add_node(node)
+        node.attach(executor)
+        try:
+            url = node.server.start()
+        except OSError as err:
+            print(f"hmi: cannot serve the page on {node.values['bind_address']}:"
+                  f"{node.values['port']}: {err.strerror or err} (another program on that port? "
+                  "set another with --ros-args -p port:=N)", file=sys.stderr)
+            return 1
+        node.get_logger().info(f"operator page: {url}")
+        while rclpy.ok() and not stop.requested:
+            executor.spin_once(timeout_sec=0.01)
+            node.run_commands()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.server.stop()
+            close_node(node)
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

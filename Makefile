@@ -76,5 +76,9 @@ results-doc: setup
 tune: setup
 	PYTHONPATH=$(SRC_PATH) $(VPY) -m hammer_control.cell.tune_pid
 
+# docs/img/hmi*.png: screenshots of the operator's page, taken by its browser test.
+hmi-screenshots: setup
+	HAMMER_HMI_SCREENSHOTS=$(CURDIR)/docs/img $(VPY) -m pytest -q test/test_hmi_browser.py
+
 clean:
 	rm -rf build install log

@@ -114,7 +114,7 @@ class Page:
     def blows(self) -> list[dict[str, float]]:
         """The blow log's rows as the page holds them (newest first), by contract label."""
         return self.js("""return [...document.querySelectorAll('#blows tr.blow')].map(tr =>
-            Object.fromEntries([...tr.cells].filter(td => td.dataset.label)
+            Object.fromEntries([...tr.cells].filter(td => !td.dataset.derived)
                                .map(td => [td.dataset.label, Number(td.dataset.value)])));""")
 
     def screenshot(self, directory: Path, name: str) -> Path:
@@ -212,7 +212,8 @@ def test_operator_page_drives_the_realtime_cell(processes, client, tmp_path):
         # Estop: the state changes on the page and in the controller.
         assert page.press("estop").startswith("estop: ok")
         assert page.wait(lambda: page.text("safety") == "ESTOP latched", 5.0), page.text("safety")
-        assert client.fresh_counters(Nodes.CONTROLLER)["safety"] == "estop"
+        assert client.wait(lambda: client.counters(Nodes.CONTROLLER).get("safety") == "estop", 5.0), \
+            client.counters(Nodes.CONTROLLER)
         assert page.press("arm").startswith("arm: failed")  # latched until reset
         page.screenshot(shots, "hmi-estop.png")
     assert processes.dead() == []

@@ -39,6 +39,29 @@ def unit_of(name: str) -> str:
     return ""
 
 
+def title_of(name: str) -> str:
+    """A label or parameter name as a column title: its unit suffix off, words spaced."""
+    for suffix, _unit in _SUFFIX_UNITS:
+        if name.endswith(suffix):
+            name = name[:-len(suffix)]
+            break
+    return name.replace("_", " ")
+
+
+# The blow log's columns: the contract's labels, and beside the delivered energy its error
+# against the request (derived here, not part of the contract or the CSV).
+ENERGY_ERROR_KEY = "energy_error_pct"
+
+
+def blow_columns() -> list[dict[str, str]]:
+    columns = []
+    for label in BlowReport.labels():
+        columns.append({"key": label, "title": title_of(label), "unit": unit_of(label), "derived": False})
+        if label == "delivered_energy_j":
+            columns.append({"key": ENERGY_ERROR_KEY, "title": "energy error", "unit": "%", "derived": True})
+    return columns
+
+
 def field_value(name: str, text: str) -> Any:
     """The page's text for planner parameter ``name`` as the type its spec declares.
 
@@ -71,7 +94,7 @@ def planner_fields_config() -> list[dict[str, Any]]:
     out = []
     for name in PLANNER_FIELDS:
         spec = PLANNER_SPECS[name]
-        out.append({"name": name, "description": spec.description, "unit": spec.unit,
+        out.append({"name": name, "title": title_of(name), "description": spec.description, "unit": spec.unit,
                     "min": spec.min, "max": spec.max, "choices": list(spec.choices),
                     "default": spec.default})
     return out
@@ -98,7 +121,11 @@ def forge_progress(start_height_m: float | None, target_height_m: float | None,
 
 
 def blow_row(blow: BlowReport) -> dict[str, float]:
-    return dict(zip(BlowReport.labels(), blow.values()))
+    row = dict(zip(BlowReport.labels(), blow.values()))
+    requested = blow.requested_energy_j
+    row[ENERGY_ERROR_KEY] = (100.0 * (blow.delivered_energy_j - requested) / requested
+                             if requested > 0.0 else None)
+    return row
 
 
 def blows_message(blows: Sequence[BlowReport], planner: Mapping[str, Any]) -> dict[str, Any]:
@@ -182,8 +209,7 @@ def config_message(history_s: float, status_timeout_s: float) -> dict[str, Any]:
     """What the page needs before the first sample: fields, axis ranges, labels, limits."""
     return {"type": "config", "history_s": history_s, "status_timeout_s": status_timeout_s,
             "planner_fields": planner_fields_config(), "controller_modes": list(CONTROLLER_MODES),
-            "blow_labels": list(BlowReport.labels()),
-            "blow_units": [unit_of(label) for label in BlowReport.labels()],
+            "blow_columns": blow_columns(),
             "ram_range_m": [RAM_HEIGHT_MIN_M, RAM_HEIGHT_MAX_M],
             "servo_range_m": [-SERVO_STROKE_M, SERVO_STROKE_M],
             "valve_range_ma": [VALVE_CURRENT_MIN_MA, VALVE_CURRENT_MAX_MA]}

@@ -206,6 +206,7 @@ class HmiNode(Node):
         r.values["url"] = self.server.url if self.server.port is not None else ""
         r.values["pages_connected"] = str(self.server.client_count)
         r.counters["pages_dropped"] = self.server.dropped_clients
+        r.counters["requests_refused"] = self.server.requests_refused
         if self.client is not None:
             r.counters["blows"] = len(self.client.blows)
             r.counters["blows_refused"] = self.client.blows_refused

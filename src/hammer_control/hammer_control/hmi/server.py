@@ -41,6 +41,7 @@ class PageServer:
         self._runner: web.AppRunner | None = None
         self._thread = threading.Thread(target=self._loop.run_forever, name="hmi-web", daemon=True)
         self.dropped_clients = 0
+        self.requests_refused = 0  # unknown commands, malformed bodies (the node's counters)
 
     @property
     def client_count(self) -> int:
@@ -146,6 +147,7 @@ class PageServer:
     async def _command(self, request) -> web.Response:
         command = request.match_info["command"]
         if command not in COMMANDS:
+            self.requests_refused += 1
             return web.json_response({"ok": False, "message": f"unknown command {command!r}"},
                                      status=404)
         payload: dict[str, Any] = {}
@@ -153,8 +155,10 @@ class PageServer:
             try:
                 payload = await request.json()
             except (json.JSONDecodeError, UnicodeDecodeError):
+                self.requests_refused += 1
                 return web.json_response({"ok": False, "message": "body is not JSON"}, status=400)
             if not isinstance(payload, dict):
+                self.requests_refused += 1
                 return web.json_response({"ok": False, "message": "body must be a JSON object"},
                                          status=400)
         try:

@@ -154,7 +154,7 @@ function onConfig(m) {
     const label = document.createElement("label");
     label.title = f.description;
     const name = document.createElement("span");
-    name.textContent = f.name.replace(/_(j|m|per_min)$/, "").replace(/_/g, " ") + (f.unit ? ` (${f.unit})` : "");
+    name.textContent = f.title + (f.unit ? ` (${f.unit})` : "");
     let input;
     if (f.choices.length) {
       input = document.createElement("select");
@@ -205,35 +205,35 @@ function onDiagnostics(m) {
   }
 }
 
-const BLOW_COLUMNS = [
-  ["blow_index", "#", (v) => v],
-  ["sample_time_s", "time", (v) => new Date(v * 1000).toLocaleTimeString()],
-  ["requested_energy_j", "requested (J)", (v) => fmt(v, 0)],
-  ["delivered_energy_j", "delivered (J)", (v) => fmt(v, 0)],
-  [null, "error (%)", (v, row) => fmt(100 * (row.delivered_energy_j - row.requested_energy_j) / row.requested_energy_j, 1)],
-  ["workpiece_height_m", "workpiece (mm)", (v) => fmt(v * 1000, 1)],
-  ["lift_height_m", "lift (m)", (v) => fmt(v, 3)],
-  ["impact_velocity_mps", "impact (m/s)", (v) => fmt(v, 2)],
-];
+// How a blow log cell shows, by the unit the column's contract label names.
+const BLOW_FORMATS = {
+  "s": (v) => new Date(v * 1000).toLocaleTimeString(),
+  "J": (v) => fmt(v, 0), "%": (v) => fmt(v, 1), "m": (v) => fmt(v, 4), "m/s": (v) => fmt(v, 2),
+  "": (v) => v,
+};
 
 function onBlows(m) {
   const table = $("blows");
+  const columns = config.blow_columns;
   if (!table.tHead.rows.length) {
     const tr = table.tHead.insertRow();
-    for (const c of BLOW_COLUMNS) tr.insertCell().outerHTML = `<th>${c[1]}</th>`;
+    for (const c of columns) {
+      const th = document.createElement("th");
+      th.textContent = c.title + (c.unit ? ` (${c.unit})` : "");
+      tr.appendChild(th);
+    }
   }
   const body = table.tBodies[0];
   body.innerHTML = "";
   for (const row of m.rows.slice().reverse()) {
     const tr = body.insertRow();
     tr.className = "blow";
-    for (const c of BLOW_COLUMNS) {
+    for (const c of columns) {
       const td = tr.insertCell();
-      td.textContent = c[2](c[0] ? row[c[0]] : null, row);
-      if (c[0]) {
-        td.dataset.label = c[0];
-        td.dataset.value = row[c[0]];
-      }
+      td.textContent = (BLOW_FORMATS[c.unit] || BLOW_FORMATS[""])(row[c.key]);
+      td.dataset.label = c.key;
+      td.dataset.value = row[c.key];
+      if (c.derived) td.dataset.derived = "1";
     }
   }
   const target = planner.target_height_m;
@@ -269,7 +269,7 @@ function connect() {
     else if (m.type === "config") onConfig(m);
     else if (m.type === "planner") { planner = m.values; showPlanner(); }
     else if (m.type === "diagnostics") onDiagnostics(m);
-    else if (m.type === "blows") onBlows(m);
+    else if (m.type === "blows") { if (config) onBlows(m); }
     else if (m.type === "history") onHistory(m);
   };
 }

@@ -100,4 +100,4 @@ def test_blow_log_columns_are_the_contracts_labels_and_the_energy_error():
     row = core.blow_row(blow(3, 2.0, 0.17))
     assert set(row) == {c["key"] for c in columns}
     assert row[core.ENERGY_ERROR_KEY] == pytest.approx(-3.0)
-    assert [c["title"] for c in columns][:3] == ["blow index", "sample time", "requested energy"]
+    assert [c["title"] for c in columns][:3] == ["blow index", "time", "requested energy"]

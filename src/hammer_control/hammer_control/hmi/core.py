@@ -54,11 +54,18 @@ ENERGY_ERROR_KEY = "energy_error_pct"
 
 
 def blow_columns() -> list[dict[str, str]]:
+    """Key, title, unit; a stamp (unit s, wall-clock time on the realtime cell) shows as the
+    time of day, so its column has no unit."""
     columns = []
     for label in BlowReport.labels():
-        columns.append({"key": label, "title": title_of(label), "unit": unit_of(label), "derived": False})
+        unit = unit_of(label)
+        clock = label == "sample_time_s"
+        columns.append({"key": label, "title": "time" if clock else title_of(label),
+                        "unit": "" if clock else unit, "format": "clock" if clock else unit,
+                        "derived": False})
         if label == "delivered_energy_j":
-            columns.append({"key": ENERGY_ERROR_KEY, "title": "energy error", "unit": "%", "derived": True})
+            columns.append({"key": ENERGY_ERROR_KEY, "title": "energy error", "unit": "%", "format": "%",
+                            "derived": True})
     return columns
 
 

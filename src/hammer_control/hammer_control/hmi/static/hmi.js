@@ -205,9 +205,9 @@ function onDiagnostics(m) {
   }
 }
 
-// How a blow log cell shows, by the unit the column's contract label names.
+// How a blow log cell shows, by its column's format (the unit its contract label names).
 const BLOW_FORMATS = {
-  "s": (v) => new Date(v * 1000).toLocaleTimeString(),
+  "clock": (v) => new Date(v * 1000).toLocaleTimeString(),
   "J": (v) => fmt(v, 0), "%": (v) => fmt(v, 1), "m": (v) => fmt(v, 4), "m/s": (v) => fmt(v, 2),
   "": (v) => v,
 };
@@ -230,7 +230,7 @@ function onBlows(m) {
     tr.className = "blow";
     for (const c of columns) {
       const td = tr.insertCell();
-      td.textContent = (BLOW_FORMATS[c.unit] || BLOW_FORMATS[""])(row[c.key]);
+      td.textContent = (BLOW_FORMATS[c.format] || BLOW_FORMATS[""])(row[c.key]);
       td.dataset.label = c.key;
       td.dataset.value = row[c.key];
       if (c.derived) td.dataset.derived = "1";

@@ -101,3 +101,11 @@ def test_blow_log_columns_are_the_contracts_labels_and_the_energy_error():
     assert set(row) == {c["key"] for c in columns}
     assert row[core.ENERGY_ERROR_KEY] == pytest.approx(-3.0)
     assert [c["title"] for c in columns][:3] == ["blow index", "time", "requested energy"]
+
+
+def test_the_page_gets_the_newest_blows_and_the_count_of_all():
+    blows = [blow(i, 1.5 * i, 0.18 - 1e-5 * i) for i in range(core.BLOW_ROWS_SHOWN + 50)]
+    message = core.blows_message(blows, {"workpiece_height_m": 0.18, "target_height_m": 0.15})
+    assert message["count"] == len(blows) and len(message["rows"]) == core.BLOW_ROWS_SHOWN
+    assert message["rows"][-1]["blow_index"] == len(blows) - 1
+    assert message["rate_per_min"] == pytest.approx(40.0)

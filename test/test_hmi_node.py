@@ -66,6 +66,18 @@ def post(url: str, body: bytes | None = None) -> tuple[int, dict]:
         return err.code, json.loads(err.read())
 
 
+def set_hmi_parameter(client: CellClient, name: str, value) -> tuple[bool, str]:
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.parameter import Parameter
+
+    from conftest import call_service
+
+    service = client.node.create_client(SetParameters, f"/{Nodes.HMI}/set_parameters")
+    response = call_service(client.executor, service, SetParameters.Request(
+        parameters=[Parameter(name, value=value).to_parameter_msg()]), timeout_s=10.0)
+    return response.results[0].successful, response.results[0].reason
+
+
 @pytest.mark.slow
 def test_page_and_commands_refuse_what_is_not_theirs(processes, client):
     """Without a cell: the page is served (with its estop notice and the vendored plot
@@ -90,6 +102,11 @@ def test_page_and_commands_refuse_what_is_not_theirs(processes, client):
     assert answer == {"ok": False, "message": "nothing to set: every field is blank"}
     report = client.diagnostics[Nodes.HMI]
     assert level_of(report) == WARN and "no controller status" in report.message
+    # Its one live parameter is checked like every node's; read-only ones are refused.
+    assert set_hmi_parameter(client, "status_timeout_s", -1.0) == (False, "status_timeout_s=-1.0: below minimum 0.01 s")
+    assert set_hmi_parameter(client, "status_timeout_s", 2.0) == (True, "")
+    ok, reason = set_hmi_parameter(client, "port", 9000)
+    assert not ok and "read-only" in reason, reason
     counters = client.fresh_counters(Nodes.HMI)
     # Three refused by the server (unknown command, two bodies), two by the node.
     assert counters["requests_refused"] == "3" and counters["commands_refused"] == "2", counters

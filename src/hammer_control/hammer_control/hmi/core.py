@@ -135,9 +135,14 @@ def blow_row(blow: BlowReport) -> dict[str, float]:
     return row
 
 
+# Blows the page's table holds (the newest); the CSV download has every one.
+BLOW_ROWS_SHOWN = 200
+
+
 def blows_message(blows: Sequence[BlowReport], planner: Mapping[str, Any]) -> dict[str, Any]:
     current = blows[-1].workpiece_height_m if blows else planner.get("workpiece_height_m")
-    return {"type": "blows", "rows": [blow_row(b) for b in blows],
+    return {"type": "blows", "rows": [blow_row(b) for b in list(blows)[-BLOW_ROWS_SHOWN:]],
+            "count": len(blows),
             "rate_per_min": blow_rate_per_min(blows),
             "progress": forge_progress(planner.get("workpiece_height_m"),
                                        planner.get("target_height_m"), current),
@@ -196,8 +201,11 @@ class SampleBatcher:
 
 
 def tick_message(batcher: SampleBatcher, now_s: float, status_timeout_s: float,
-                 safety: str | None) -> dict[str, Any]:
-    """One push: the new samples and the controller's state (stale when status stopped)."""
+                 safety: str | None, wall_s: float | None = None) -> dict[str, Any]:
+    """One push: the new samples and the controller's state (stale when status stopped).
+
+    ``now_s`` is on the clock of the batcher's arrival times; ``wall_s`` is when it was sent.
+    """
     latest = batcher.latest
     age_s = batcher.status_age_s(now_s)
     state = None
@@ -206,7 +214,7 @@ def tick_message(batcher: SampleBatcher, now_s: float, status_timeout_s: float,
                  "ram_m": latest.measured_m, "reference_m": latest.reference_m,
                  "valve_ma": latest.output_ma, "servo_m": latest.servo_measured_m,
                  "sample_time_s": latest.sample_time_s}
-    return {"type": "tick", "sent_s": now_s, "samples": batcher.take(), "state": state,
+    return {"type": "tick", "sent_s": wall_s, "samples": batcher.take(), "state": state,
             "status_age_s": age_s,
             "stale": age_s is None or age_s > status_timeout_s,
             "safety": safety}

@@ -62,7 +62,7 @@ class _PageClient(CellClient):
 class HmiNode(Node):
     def __init__(self) -> None:
         super().__init__(Nodes.HMI)
-        self.values = declare(self, HMI_PARAMS)
+        self.values = declare(self, HMI_PARAMS, on_change=self._on_parameters)
         self.report = DiagnosticReport(Nodes.HMI)
         self.batcher = core.SampleBatcher()
         self.history: collections.deque = collections.deque(
@@ -79,6 +79,10 @@ class HmiNode(Node):
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(self.values["push_period_s"], self._push, clock=wall)
         attach_diagnostics(self, self._reports, self.values["diagnostics_period_s"])
+
+    def _on_parameters(self, accepted: dict[str, Any]) -> None:
+        self.values.update(accepted)  # status_timeout_s, the one a running node takes
+        return None
 
     def attach(self, executor) -> None:
         """The contract's client, spun by ``executor`` (it waits for service answers)."""
@@ -105,8 +109,7 @@ class HmiNode(Node):
         if self.client is None:
             return
         tick = core.tick_message(self.batcher, time.monotonic(), self.values["status_timeout_s"],
-                                 self._safety())
-        tick["sent_s"] = core.now_wall_s()
+                                 self._safety(), core.now_wall_s())
         self.server.broadcast(json.dumps(tick))
         if "diagnostics" in self.changed:
             self.changed.discard("diagnostics")

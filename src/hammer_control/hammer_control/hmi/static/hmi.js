@@ -246,7 +246,7 @@ function onBlows(m) {
       `from ${fmt(planner.workpiece_height_m * 1000, 1)} mm towards ${fmt(target * 1000, 1)} mm: ` +
       `${fmt(m.progress * 100, 0)} %`;
   }
-  $("rate").textContent = m.rate_per_min === null ? `blow rate: ${m.rows.length} blow(s), fewer than two` :
+  $("rate").textContent = m.rate_per_min === null ? `blow rate: ${m.count} blow(s), fewer than two` :
     `blow rate: ${fmt(m.rate_per_min, 1)} /min over the last blows (set ${planner.blow_rate_per_min} /min for continuous)`;
 }
 

@@ -109,3 +109,21 @@ def test_the_page_gets_the_newest_blows_and_the_count_of_all():
     assert message["count"] == len(blows) and len(message["rows"]) == core.BLOW_ROWS_SHOWN
     assert message["rows"][-1]["blow_index"] == len(blows) - 1
     assert message["rate_per_min"] == pytest.approx(40.0)
+
+
+def test_only_the_page_itself_may_send_commands():
+    from hammer_control.hmi.server import request_refusal
+
+    ok = dict(host_header="127.0.0.1:8080", origin="http://127.0.0.1:8080",
+              content_type="application/json", bind_address="127.0.0.1")
+    assert request_refusal(**ok) is None
+    assert request_refusal(**{**ok, "origin": None, "content_type": None}) is None  # curl, no body
+    assert request_refusal(**{**ok, "host_header": "localhost:8080", "origin": "http://localhost:8080"}) is None
+    assert "another site" in request_refusal(**{**ok, "origin": "http://elsewhere.example"})
+    assert "application/json" in request_refusal(**{**ok, "content_type": "text/plain"})
+    # A name that resolves to 127.0.0.1 for another site (DNS rebinding) is not this page.
+    assert "served on 127.0.0.1 only" in request_refusal(
+        **{**ok, "host_header": "elsewhere.example:8080", "origin": "http://elsewhere.example:8080"})
+    # Served on every interface on purpose: any name of the machine will do.
+    assert request_refusal(**{**ok, "host_header": "press-7:8080", "origin": "http://press-7:8080",
+                              "bind_address": "0.0.0.0"}) is None

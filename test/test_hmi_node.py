@@ -56,9 +56,10 @@ def test_a_port_in_use_ends_the_node_with_a_clear_message():
     assert "port:=N" in result.stderr
 
 
-def post(url: str, body: bytes | None = None) -> tuple[int, dict]:
+def post(url: str, body: bytes | None = None, **headers: str) -> tuple[int, dict]:
+    headers = {"Content-Type": "application/json", **{k.replace("_", "-"): v for k, v in headers.items()}}
     request = urllib.request.Request(url, data=body if body is not None else b"", method="POST",
-                                     headers={"Content-Type": "application/json"})
+                                     headers=headers)
     try:
         with urllib.request.urlopen(request, timeout=15) as response:
             return response.status, json.loads(response.read())
@@ -92,6 +93,14 @@ def test_page_and_commands_refuse_what_is_not_theirs(processes, client):
     with urllib.request.urlopen(url + "static/vendor/uplot-1.6.32/LICENSE", timeout=10) as response:
         assert "MIT License" in response.read().decode()
     assert post(url + "api/launch")[0] == 404
+    # Only the page itself may command: not another site's page, nor a form post, nor a
+    # request for another name that points at this machine.
+    status, answer = post(url + "api/arm", b"{}", Origin="http://elsewhere.example")
+    assert status == 403 and answer["message"] == "refused: a request from another site (http://elsewhere.example)"
+    status, answer = post(url + "api/arm", b"{}", Content_Type="text/plain")
+    assert status == 403 and "Content-Type application/json" in answer["message"], answer
+    status, answer = post(url + "api/arm", b"{}", Host="elsewhere.example")
+    assert status == 403 and "served on 127.0.0.1 only" in answer["message"], answer
     status, answer = post(url + "api/planner", b"energy_j=12000")
     assert status == 400 and answer == {"ok": False, "message": "body is not JSON"}
     status, answer = post(url + "api/planner", b"[1, 2]")
@@ -108,8 +117,9 @@ def test_page_and_commands_refuse_what_is_not_theirs(processes, client):
     ok, reason = set_hmi_parameter(client, "port", 9000)
     assert not ok and "read-only" in reason, reason
     counters = client.fresh_counters(Nodes.HMI)
-    # Three refused by the server (unknown command, two bodies), two by the node.
-    assert counters["requests_refused"] == "3" and counters["commands_refused"] == "2", counters
+    # Six refused by the server (unknown command, three foreign requests, two bodies), two
+    # by the node.
+    assert counters["requests_refused"] == "6" and counters["commands_refused"] == "2", counters
 
 
 @pytest.mark.slow

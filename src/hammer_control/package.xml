@@ -25,8 +25,6 @@
   <exec_depend>python3-aiohttp</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
-  <test_depend>python3-selenium</test_depend>
-  <test_depend>chromium-driver</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -27,6 +27,34 @@ COMMANDS = ("arm", "disarm", "estop", "reset", "strike", "stop", "planner")
 COMMAND_TIMEOUT_S = 30.0
 
 Submit = Callable[[str, dict], concurrent.futures.Future]
+# Names this machine answers to: a page served on a loopback address takes requests for
+# these only, so another web site cannot reach it by pointing its own name at 127.0.0.1.
+LOOPBACK_NAMES = {"localhost", "127.0.0.1", "::1"}
+
+
+def request_refusal(host_header: str, origin: str | None, content_type: str | None,
+                    bind_address: str) -> str | None:
+    """Why a command request must be refused (None: it may go on).
+
+    Commands move the hammer, so only the page itself may send them: a JSON body (another
+    web site's page cannot send one to us without the browser asking first, and we never
+    say yes), from the page's own origin, to a name of this machine when it is served on
+    loopback only.
+    """
+    import ipaddress
+    from urllib.parse import urlsplit
+
+    try:
+        host = urlsplit(f"//{host_header}").hostname or ""
+    except ValueError:
+        return f"bad Host header {host_header!r}"
+    if ipaddress.ip_address(bind_address).is_loopback and host not in LOOPBACK_NAMES | {bind_address}:
+        return f"refused: the page is served on {bind_address} only, not for {host!r}"
+    if origin is not None and origin != f"http://{host_header}":
+        return f"refused: a request from another site ({origin})"
+    if content_type is not None and content_type != "application/json":
+        return f"refused: commands are JSON (Content-Type application/json), not {content_type}"
+    return None
 
 
 class PageServer:
@@ -110,7 +138,11 @@ class PageServer:
         return web.Response(text=self._blow_log_csv(), content_type="text/csv",
                             headers={"Content-Disposition": 'attachment; filename="blows.csv"'})
 
-    async def _websocket(self, request) -> web.WebSocketResponse:
+    async def _websocket(self, request) -> web.StreamResponse:
+        problem = request_refusal(request.host, request.headers.get("Origin"), None, self.host)
+        if problem is not None:
+            self.requests_refused += 1
+            return web.json_response({"ok": False, "message": problem}, status=403)
         ws = web.WebSocketResponse(heartbeat=10.0)
         await ws.prepare(request)
         queue: asyncio.Queue = asyncio.Queue()
@@ -146,6 +178,11 @@ class PageServer:
 
     async def _command(self, request) -> web.Response:
         command = request.match_info["command"]
+        problem = request_refusal(request.host, request.headers.get("Origin"),
+                                  request.content_type if request.can_read_body else None, self.host)
+        if problem is not None:
+            self.requests_refused += 1
+            return web.json_response({"ok": False, "message": problem}, status=403)
         if command not in COMMANDS:
             self.requests_refused += 1
             return web.json_response({"ok": False, "message": f"unknown command {command!r}"},

@@ -222,7 +222,7 @@ class HmiNode(Node):
 
 
 def _add_arguments(_parser) -> None:
-    pass
+    pass  # everything is a ROS parameter
 
 
 def main(argv=None) -> int:
@@ -231,7 +231,14 @@ def main(argv=None) -> int:
 
     from hammer_msgs_py.runtime import close_node, init_ros, make_executor, parse_args
 
-    _args, argv = parse_args("hmi", __doc__.strip().splitlines()[0], argv, _add_arguments)
+    from hammer_msgs_py.params_hmi import HMI_PARAMS
+
+    defaults = {p.name: p.default for p in HMI_PARAMS}
+    description = (f"The operator's monitoring and control page, on http://{defaults['bind_address']}:"
+                   f"{defaults['port']}/ by default (parameters: "
+                   + ", ".join(f"{p.name} [{p.unit or '-'}] {p.default}" for p in HMI_PARAMS)
+                   + "; docs/HMI.md). Its ESTOP button is not a safety device.")
+    _args, argv = parse_args("hmi", description, argv, _add_arguments)
     stop = init_ros(argv)
     node = None
     try:

@@ -12,6 +12,7 @@ from __future__ import annotations
 import collections
 import concurrent.futures
 import json
+import os
 import queue
 import sys
 import time
@@ -33,6 +34,10 @@ from ..cell.client import CellClient
 from . import core
 from .server import PageServer
 
+# The page yields to the cell's own processes when the CPUs are short: at this niceness a
+# busy planner (normal priority, nice 0) gets about three times the hmi's share. The hmi
+# needs about as much CPU as the planner at rest (it takes every controller status).
+HMI_NICENESS = 5
 # Highest sample rate of the contract: the history buffer holds history_s at this rate.
 MAX_SAMPLE_RATE_HZ = 1000.0
 # How often the planner's parameters are read again (someone may set them with the CLI).
@@ -107,6 +112,9 @@ class HmiNode(Node):
 
     def _push(self) -> None:
         if self.client is None:
+            return
+        if self.server.client_count == 0:  # nobody to draw them: no JSON (a page that
+            self.batcher.take()            # connects gets the history in its snapshot)
             return
         tick = core.tick_message(self.batcher, time.monotonic(), self.values["status_timeout_s"],
                                  self._safety(), core.now_wall_s())
@@ -239,6 +247,7 @@ def main(argv=None) -> int:
                    + ", ".join(f"{p.name} [{p.unit or '-'}] {p.default}" for p in HMI_PARAMS)
                    + "; docs/HMI.md). Its ESTOP button is not a safety device.")
     _args, argv = parse_args("hmi", description, argv, _add_arguments)
+    os.nice(HMI_NICENESS)
     stop = init_ros(argv)
     node = None
     try:

@@ -11,17 +11,35 @@ VPY := $(VENV)/bin/python
 SRC_PATH := src/hammer_msgs_py:src/hammer_plant:src/hammer_sensors:src/hammer_control
 REQ_STAMP := $(VENV)/.requirements-installed
 BUILD_STAMP := install/.colcon-built
-SOURCES := $(shell find src -type f \( -name '*.py' -o -name 'package.xml' -o -name 'setup.cfg' -o -name '*.yaml' \) -not -path '*/__pycache__/*' 2>/dev/null) $(wildcard src/*/resource/*)
+SOURCES := $(shell find src -type f \( -name '*.py' -o -name 'package.xml' -o -name 'setup.cfg' -o -name '*.yaml' -o -path '*/static/*' \) -not -path '*/__pycache__/*' 2>/dev/null) $(wildcard src/*/resource/*)
 # A private DDS domain and localhost-only discovery for anything make starts.
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 export MPLBACKEND ?= Agg
 
-.PHONY: setup test run bench docs results-doc tune clean help
+.PHONY: setup browser test run bench docs results-doc tune clean help hmi-screenshots
 
 help:
 	@sed -n '2,7p' Makefile
 
 setup: $(BUILD_STAMP)
+
+# The operator page's test (test/test_hmi_browser.py) drives Debian's Chromium through its
+# driver: installed by make test (not make run) when missing and make runs as root (as CI
+# does), else a clear stop.
+BROWSER_FILES := /usr/bin/chromium /usr/bin/chromedriver
+browser:
+	@missing=0; for f in $(BROWSER_FILES); do [ -x $$f ] || missing=1; done; \
+	if [ $$missing = 0 ]; then exit 0; fi; \
+	if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
+		echo "apt-get install chromium chromium-driver (for the operator page's browser test)"; \
+		mkdir -p build; \
+		(apt-get update -q && DEBIAN_FRONTEND=noninteractive apt-get install -y -q chromium chromium-driver) \
+			>build/apt.out 2>&1 || { cat build/apt.out; exit 1; }; \
+	else \
+		echo "make: the operator page's test needs Chromium and its driver ($(BROWSER_FILES))." >&2; \
+		echo "  Install them as root, then run make again:  apt-get install -y chromium chromium-driver" >&2; \
+		exit 1; \
+	fi
 
 $(VPY):
 	$(PYTHON) -m venv $(VENV)
@@ -39,7 +57,7 @@ $(BUILD_STAMP): $(REQ_STAMP) $(SOURCES)
 	@mkdir -p install && touch $@
 
 # pytest exits 5 when it collects no test; make treats any non-zero exit as failure.
-test: setup
+test: setup browser
 	$(VPY) -m pytest -q $(PYTEST_ARGS)
 
 run: setup
@@ -58,6 +76,10 @@ results-doc: setup
 # config/pid_tuned.yaml of hammer_control, by the documented optimiser.
 tune: setup
 	PYTHONPATH=$(SRC_PATH) $(VPY) -m hammer_control.cell.tune_pid
+
+# docs/img/hmi*.png: screenshots of the operator's page, taken by its browser test.
+hmi-screenshots: setup browser
+	HAMMER_HMI_SCREENSHOTS=$(CURDIR)/docs/img $(VPY) -m pytest -q test/test_hmi_browser.py
 
 clean:
 	rm -rf build install log

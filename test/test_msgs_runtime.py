@@ -10,6 +10,7 @@ from dataclasses import dataclass
 import pytest
 
 from hammer_msgs_py import runtime
+from hammer_msgs_py.errors import ContractError
 
 
 @dataclass
@@ -73,6 +74,35 @@ def test_bad_affinity_refuses_to_start_a_node(monkeypatch, capsys):
     monkeypatch.setenv(runtime.CPU_AFFINITY_ENV, "seven")
     assert main(["--ros-args"]) == 2
     assert "HAMMER_CPU_AFFINITY='seven'" in capsys.readouterr().err
+
+
+def test_a_params_file_rcl_cannot_parse_is_refused_with_its_reason(tmp_path):
+    # Found by the fuzzer: a truncated --params-file escaped rclpy.init as an RCLError.
+    import rclpy
+
+    bad = tmp_path / "truncated.yaml"
+    bad.write_text("controller:\n  ros__parameters:\n    kp: [1, \n")
+    context = rclpy.Context()
+    try:
+        with pytest.raises(ContractError, match="Couldn't parse params file") as refused:
+            runtime.init_context(["controller", "--ros-args", "--params-file", str(bad)], context=context)
+        assert refused.value.field == "--ros-args"
+        assert refused.value.value == f"--ros-args --params-file {bad}"
+    finally:
+        rclpy.try_shutdown(context=context)
+
+
+def test_a_node_given_a_params_file_rcl_cannot_parse_exits_2_with_one_line(tmp_path, capsys):
+    from hammer_control.controller_node import main
+
+    bad = tmp_path / "truncated.yaml"
+    bad.write_text("controller:\n  ros__parameters:\n    kp: [1, \n")
+    with pytest.raises(SystemExit) as exited:
+        main(["controller", "--ros-args", "--params-file", str(bad)])
+    assert exited.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert err.startswith("controller: error: refused arguments: --ros-args='--ros-args --params-file ")
+    assert "Couldn't parse params file" in err
 
 
 @pytest.mark.parametrize("text,default,expected", [

@@ -214,12 +214,32 @@ class StopRequest:
         signal.signal(signum, signal.SIG_DFL)
 
 
+def init_context(args=None, **kwargs) -> None:
+    """``rclpy.init(args, **kwargs)``; ROS arguments rcl cannot use (a --params-file that is
+    not valid YAML, a malformed -p) are refused as a ContractError with rcl's reason."""
+    import rclpy
+    from rclpy.impl.implementation_singleton import rclpy_implementation
+
+    try:
+        rclpy.init(args=args, **kwargs)
+    except rclpy_implementation.RCLError as err:
+        raise _refused_ros_args(args, err) from None
+
+
+def _refused_ros_args(argv, err):
+    """rcl's refusal of ROS arguments as a one-line ContractError naming them."""
+    from .errors import ContractError
+
+    given = [str(a) for a in (argv or [])]
+    ros_args = given[given.index("--ros-args"):] if "--ros-args" in given else given
+    return ContractError("--ros-args", " ".join(ros_args), " ".join(str(err).split()))
+
+
 def init_ros(args=None, **kwargs) -> StopRequest:
     """``rclpy.init`` without rclpy's signal handlers; SIGINT/SIGTERM set the returned flag."""
-    import rclpy
     from rclpy.signals import SignalHandlerOptions
 
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO, **kwargs)
+    init_context(args, signal_handler_options=SignalHandlerOptions.NO, **kwargs)
     return StopRequest().install()
 
 
@@ -279,10 +299,15 @@ def close_nodes(executor, nodes) -> None:
 
 
 def split_ros_args(argv: Sequence[str]) -> list[str]:
-    """The user arguments of ``argv`` (program name dropped, ROS arguments removed)."""
+    """The user arguments of ``argv`` (program name dropped, ROS arguments removed);
+    ContractError if rcl cannot use the ROS arguments (a --params-file it cannot parse)."""
+    from rclpy.impl.implementation_singleton import rclpy_implementation
     from rclpy.utilities import remove_ros_args
 
-    return remove_ros_args(list(argv))[1:]
+    try:
+        return remove_ros_args(list(argv))[1:]
+    except rclpy_implementation.RCLError as err:
+        raise _refused_ros_args(argv, err) from None
 
 
 def parse_args(prog: str, description: str, argv: Sequence[str] | None,
@@ -291,7 +316,13 @@ def parse_args(prog: str, description: str, argv: Sequence[str] | None,
     parser = argparse.ArgumentParser(prog=prog, description=description, epilog=ROS_ARGS_EPILOG)
     if add_arguments is not None:
         add_arguments(parser)
-    return parser.parse_args(split_ros_args(argv)), argv
+    from .errors import ContractError
+
+    try:
+        user_args = split_ros_args(argv)
+    except ContractError as err:
+        parser.error(f"refused arguments: {err}")  # exit code 2, as for any bad argument
+    return parser.parse_args(user_args), argv
 
 
 def run_node(make_node: Callable[[argparse.Namespace], object], *, prog: str, description: str,
@@ -319,7 +350,11 @@ def run_node(make_node: Callable[[argparse.Namespace], object], *, prog: str, de
 
     from .errors import ContractError
 
-    stop = init_ros(argv)
+    try:
+        stop = init_ros(argv)
+    except ContractError as err:
+        print(f"{prog}: refused arguments: {err}", file=sys.stderr)
+        return 2
     node = None
     code = 0
     try:

@@ -15,6 +15,7 @@ import sys
 import rclpy
 from rclpy.executors import ExternalShutdownException
 
+from hammer_msgs_py.errors import ContractError
 from hammer_msgs_py.runtime import (CONTROL_PATH_RT_PRIORITY, CPU_AFFINITY_ENV, RT_PRIORITY_ENV,
                                     apply_cpu_affinity, close_nodes, enter_realtime, init_ros,
                                     make_executor, realtime_priority_setting, stop_processes)
@@ -69,7 +70,11 @@ def run_realtime(argv, *, sample_rate_hz: float = 250.0, mode: str = "fuzzy_pid"
         except ValueError as err:
             print(f"cell: {err}", file=sys.stderr)
             return 2
-        stop = init_ros(list(argv))
+        try:
+            stop = init_ros(list(argv))
+        except ContractError as err:
+            print(f"cell: refused arguments: {err}", file=sys.stderr)
+            return 2
         executor = make_executor()
         try:
             nodes = build_graph(None, ControllerSetup(mode, mode), initial_ram_height_m=1.0,

@@ -73,6 +73,14 @@ def test_missing_calibration_file_is_refused(tmp_path):
         load_calibration(tmp_path / "absent.yaml")
 
 
+def test_a_calibration_file_that_is_not_utf8_is_refused(tmp_path):
+    # Found by the fuzzer: one flipped bit in the file made read_text raise UnicodeDecodeError.
+    path = tmp_path / "flipped.yaml"
+    path.write_bytes(b"kind: hammer\x80_energy_calibration\n")
+    with pytest.raises(RequestRefused, match="not UTF-8 text: invalid start byte at byte 12"):
+        load_calibration(path)
+
+
 def test_too_few_or_degenerate_blows_are_refused():
     with pytest.raises(RequestRefused, match="at least 3"):
         fit_energy_model(NOMINAL, blows_from(NOMINAL, lifts=(0.5, 0.7)))

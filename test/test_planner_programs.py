@@ -171,6 +171,14 @@ def test_corrupt_pass_schedule_files_are_refused(tmp_path):
         load_pass_schedule(tmp_path / "missing.yaml")
 
 
+def test_a_pass_schedule_that_is_not_utf8_is_refused(tmp_path):
+    # Found by the fuzzer: one flipped bit in the file made read_text raise UnicodeDecodeError.
+    bad = tmp_path / "flipped.yaml"
+    bad.write_bytes(b"kind: hammer_pass_schedule\nversion: 1\xe8\n")
+    with pytest.raises(RequestRefused, match="not UTF-8 text: invalid continuation byte at byte 37"):
+        load_pass_schedule(bad)
+
+
 def test_continuous_blows_keep_to_the_rate_and_never_exceed_it():
     loop = ClosedLoop(ram_height_m=0.9, workpiece_height_m=0.18)
     program = BlowProgram(CONFIG, ContinuousBlows(5e3, rate_per_min=80.0, blow_count=6), 0.18)

@@ -119,6 +119,9 @@ def load_calibration(path: str | Path, nominal: EnergyModelParams = EnergyModelP
         text = Path(path).read_text(encoding="utf-8")
     except OSError as error:
         raise RequestRefused(field_name, str(path), f"cannot be read: {error.strerror}") from None
+    except UnicodeDecodeError as error:
+        raise RequestRefused(field_name, str(path),
+                             f"is not UTF-8 text: {error.reason} at byte {error.start}") from None
     try:
         document = yaml.safe_load(text)
     except yaml.YAMLError as error:

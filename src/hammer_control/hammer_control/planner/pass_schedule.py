@@ -84,6 +84,9 @@ def load_pass_schedule(path: str | Path) -> PassScheduleFile:
         text = Path(path).read_text(encoding="utf-8")
     except OSError as error:
         raise RequestRefused("pass_schedule_file", str(path), f"cannot be read: {error.strerror}") from None
+    except UnicodeDecodeError as error:
+        raise RequestRefused("pass_schedule_file", str(path),
+                             f"is not UTF-8 text: {error.reason} at byte {error.start}") from None
     try:
         document = yaml.safe_load(text)
     except yaml.YAMLError as error:

@@ -1,0 +1,312 @@
+"""The nodes of the cell built in-process, and targets on every input they take: each
+subscription's callback, each parameter through the node's own set_parameters service
+handler, each service of the contract.
+
+The targets are derived from what the nodes declare (their subscriptions, services and
+the contract's parameter specs), so a new subscription is fuzzed without editing this
+module. Callbacks are called directly, without spinning: fast and in a seeded order.
+Nodes on simulated time get their /clock from the harness, so nothing depends on the wall
+clock. The context has discovery off: nothing leaves this process.
+"""
+from __future__ import annotations
+
+import os
+import random
+import tempfile
+from contextlib import contextmanager
+from pathlib import Path
+
+from hammer_msgs_py import contract
+from hammer_msgs_py.names import Nodes, Topics
+from hammer_msgs_py.parameters import NODE_PARAMETERS
+from hammer_msgs_py.timeconv import s_to_stamp
+
+from .core import ACCEPTED, REFUSED, Defect, Target, Trial
+from .messages import VOCABULARY, contract_refuses, mutate_message, valid_example
+from .values import mutate_bytes, weird_float, weird_int, weird_string
+
+SAMPLE_PERIOD_S = 0.004
+IGNORED_TOPICS = ("/parameter_events", Topics.CLOCK)  # rclpy's own subscriptions
+TIMER_TICK_PROBABILITY = 0.05
+DISCOVERY_ENV = "ROS_AUTOMATIC_DISCOVERY_RANGE"
+RECORDING_NODES = (Nodes.RECORDER,)
+
+
+@contextmanager
+def isolated_context(domain_id: int | None = None):
+    """An rclpy Context whose participant discovers nothing (in-process only)."""
+    import rclpy
+
+    previous = os.environ.get(DISCOVERY_ENV)
+    os.environ[DISCOVERY_ENV] = "OFF"
+    context = rclpy.Context()
+    try:
+        rclpy.init(context=context, domain_id=domain_id if domain_id is not None
+                   else int(os.environ.get("ROS_DOMAIN_ID", "0") or 0))
+        yield context
+    finally:
+        rclpy.try_shutdown(context=context)
+        if previous is None:
+            os.environ.pop(DISCOVERY_ENV, None)
+        else:
+            os.environ[DISCOVERY_ENV] = previous
+
+
+def sim_time():
+    from rclpy.parameter import Parameter
+    return [Parameter("use_sim_time", value=True)]
+
+
+def node_factories(work_dir: Path, bag_path: Path):
+    """(name, make(context)) of every node the cell runs, in start-up order."""
+    from hammer_control.controller_node import ControllerNode
+    from hammer_control.planner.planner_node import PlannerNode
+    from hammer_plant.plant_node import PlantSimNode
+    from hammer_sensors.bag.player_node import BagPlayer
+    from hammer_sensors.bag.recorder_node import BagRecorder
+    from hammer_sensors.driver_node import SensorDriverNode
+    from hammer_sensors.teleop_node import HandleTeleopNode
+
+    return (
+        (Nodes.PLANT_SIM, lambda ctx: PlantSimNode(context=ctx)),
+        (Nodes.SENSOR_DRIVER, lambda ctx: SensorDriverNode(context=ctx, parameter_overrides=sim_time())),
+        (Nodes.CONTROLLER, lambda ctx: ControllerNode(context=ctx, parameter_overrides=sim_time())),
+        (Nodes.PLANNER, lambda ctx: PlannerNode(context=ctx, parameter_overrides=sim_time())),
+        (Nodes.HANDLE_TELEOP, lambda ctx: HandleTeleopNode(context=ctx, parameter_overrides=sim_time())),
+        (Nodes.PLAYER, lambda ctx: BagPlayer(bag_path, autostart=False, context=ctx)),
+        (Nodes.RECORDER, lambda ctx: BagRecorder(Path(tempfile.mkdtemp(dir=work_dir)) / "bag", context=ctx)),
+    )
+
+
+def refusal_total(node) -> int | None:
+    """The sum of the node's refusal counters as /diagnostics reports them (None: the node
+    keeps no refusal counter)."""
+    reports = getattr(node, "_reports", None)
+    if reports is None:
+        return None
+    counters = [(k, v) for r in reports() for k, v in r.counters.items() if "refused" in k]
+    return sum(v for _, v in counters) if counters else None
+
+
+class NodeHarness:
+    """The in-process nodes, the simulated time they share, and their targets."""
+
+    def __init__(self, context, work_dir: Path, bag_path: Path) -> None:
+        self.context = context
+        self.nodes = {}
+        for name, make in node_factories(work_dir, bag_path):
+            self.nodes[name] = make(context)
+        self.now_s = 1.0
+        self._clock_feeds = {name: self._clock_feed(node) for name, node in self.nodes.items()}
+
+    @staticmethod
+    def _clock_feed(node):
+        if not node.get_parameter("use_sim_time").value:
+            return None
+        return next((s.callback for s in node.subscriptions if s.topic_name == Topics.CLOCK), None)
+
+    def advance(self, name: str) -> float:
+        """One sample period on, given to the node's clock (if it runs on simulated time)."""
+        from rosgraph_msgs.msg import Clock
+
+        self.now_s += SAMPLE_PERIOD_S
+        feed = self._clock_feeds.get(name)
+        if feed is not None:
+            msg = Clock()
+            s_to_stamp(self.now_s, msg.clock)
+            feed(msg)
+        return self.now_s
+
+    def close(self) -> None:
+        from hammer_msgs_py.runtime import close_node
+
+        for node in reversed(list(self.nodes.values())):
+            try:
+                close_node(node)
+            except Exception:
+                pass
+        self.nodes.clear()
+
+    # ------------------------------------------------------------------ targets
+    def targets(self) -> list[Target]:
+        out = []
+        for name, node in self.nodes.items():
+            for sub in node.subscriptions:
+                if sub.topic_name not in IGNORED_TOPICS:
+                    out.append(self._subscription_target(name, node, sub))
+            if NODE_PARAMETERS.get(name):
+                out.append(self._parameter_target(name, node))
+            services = [s for s in node.services if s.srv_name in _SERVICE_NAMES]
+            if services:
+                out.append(self._service_target(name, node, services))
+        return out
+
+    def tick_timers(self, node) -> None:
+        for timer in list(node.timers):
+            if not timer.is_canceled():
+                timer.callback()
+
+    def _subscription_target(self, name, node, sub) -> Target:
+        from hammer_msgs_py.wire import serialize
+
+        spec = next((t for t in contract.TOPICS if t.name == sub.topic_name), None)
+        adapter = spec.adapter if spec is not None else None
+        # The recorder writes the bytes it is given, as rosbag2 does: nothing to refuse.
+        counts_refusals = name not in RECORDING_NODES and refusal_total(node) is not None
+
+        def make(rng: random.Random) -> Trial:
+            now_s = self.advance(name)
+            msg = valid_example(adapter, sub.msg_type, rng, now_s)
+            if rng.random() < 0.75:
+                mutate_message(rng, msg)
+            data = msg
+            if sub.raw:
+                data = serialize(msg)
+                if rng.random() < 0.4:
+                    data = mutate_bytes(rng, data)
+            tick = rng.random() < TIMER_TICK_PROBABILITY
+
+            def apply() -> str:
+                verdict = contract_refuses(adapter, data)
+                before = refusal_total(node) if counts_refusals else 0
+                sub.callback(data)
+                if tick:
+                    self.tick_timers(node)
+                if not counts_refusals:
+                    return ACCEPTED
+                if refusal_total(node) > before:
+                    return REFUSED
+                if verdict:
+                    raise Defect(f"the contract refuses this {sub.msg_type.__name__} but {name} "
+                                 "counted no refusal")
+                return ACCEPTED
+
+            return Trial(apply, lambda: f"{'bytes ' + data.hex() if sub.raw else repr(data)}"
+                                        f"{' then timers' if tick else ''}")
+
+        return Target(f"topic:{name}:{sub.topic_name}", make, refuses=counts_refusals)
+
+    def _parameter_target(self, name, node) -> Target:
+        from rcl_interfaces.srv import SetParameters
+
+        specs = NODE_PARAMETERS[name]
+        handler = next(s.callback for s in node.services
+                       if s.srv_name.endswith("/set_parameters"))
+
+        def make(rng: random.Random) -> Trial:
+            spec = rng.choice(specs)
+            param_name = spec.name if rng.random() > 0.03 else weird_string(rng, (spec.name,))
+            value = parameter_value(rng, spec)
+
+            def apply() -> str:
+                request = SetParameters.Request(parameters=[to_parameter_msg(param_name, value)])
+                result = handler(request, SetParameters.Response()).results[0]
+                if result.successful:
+                    return ACCEPTED
+                if not result.reason.strip():
+                    raise Defect(f"{name} refused {param_name}={value!r} without a reason")
+                return REFUSED
+
+            return Trial(apply, lambda: f"{name}: set {param_name} = {value!r}")
+
+        return Target(f"parameters:{name}", make)
+
+    def _service_target(self, name, node, services) -> Target:
+        def make(rng: random.Random) -> Trial:
+            srv = rng.choice(services)
+            request = srv.srv_type.Request()
+            if hasattr(request, "data"):
+                request.data = rng.random() < 0.6
+            query = _SERVICE_NAMES[srv.srv_name].does.startswith("success =")
+
+            def apply() -> str:
+                self.advance(name)
+                response = srv.callback(request, srv.srv_type.Response())
+                if response.success or query:
+                    return ACCEPTED
+                if not response.message.strip():
+                    raise Defect(f"{srv.srv_name} refused without a reason")
+                return REFUSED
+
+            return Trial(apply, lambda: f"call {srv.srv_name} {request!r}")
+
+        # Trigger services of the recorder and player have nothing to refuse.
+        refuses = any(s.srv_type.Request.get_fields_and_field_types() or name in _REFUSING_TRIGGERS
+                      for s in services)
+        return Target(f"services:{name}", make, refuses=refuses)
+
+
+_SERVICE_NAMES = {s.name: s for s in contract.SERVICES}
+# Trigger services whose request has no payload but whose answer depends on the node's
+# state: they refuse (strike while not armed, reset without an estop, step while playing).
+_REFUSING_TRIGGERS = (Nodes.CONTROLLER, Nodes.PLANNER, Nodes.PLAYER)
+
+
+# ------------------------------------------------------------------ parameter values
+def parameter_value(rng: random.Random, spec):
+    """A value for ``spec``: out of range, non-finite, the wrong type, not a choice, or valid."""
+    default = spec.default
+    kind = rng.random()
+    if kind < 0.2:  # valid, so the node's own cross-checks (on_change) run too
+        if spec.choices:
+            return rng.choice(spec.choices)
+        if isinstance(default, bool):
+            return not default
+        if isinstance(default, (int, float)) and spec.min is not None and spec.max is not None:
+            value = rng.uniform(spec.min, spec.max)
+            return int(value) if isinstance(default, int) else value
+        return default
+    if kind < 0.5:  # the right type, the wrong value
+        if isinstance(default, bool):
+            return rng.random() < 0.5
+        if isinstance(default, int):
+            edges = [v for v in (spec.min, spec.max) if v is not None]
+            offsets = [int(e) + d for e in edges for d in (-1, 0, 1)]
+            return rng.choice(offsets) if offsets and rng.random() < 0.6 else weird_int(rng)
+        if isinstance(default, float):
+            edges = [v for v in (spec.min, spec.max) if v is not None]
+            near = [e * f for e in edges for f in (0.999999, 1.000001)] + [e - 1e-9 for e in edges]
+            return rng.choice(near) if near and rng.random() < 0.5 else weird_float(rng, default or 1.0)
+        if isinstance(default, str):
+            return weird_string(rng, VOCABULARY + tuple(map(str, spec.choices)))
+        if isinstance(default, (list, tuple)):
+            values = [float(v) for v in default]
+            op = rng.randrange(4)
+            if op == 0:
+                return values[::-1]
+            if op == 1:
+                return values[:1]
+            if op == 2:
+                return values + [weird_float(rng)]
+            return [weird_float(rng) for _ in values]
+    # the wrong type
+    return rng.choice((True, 3, -7, 2.5, float("nan"), "text", "", [1.0, 2.0], [1, 2], ["a"],
+                       [True], b"\x00\x01", None))
+
+
+def to_parameter_msg(name: str, value):
+    """An rcl_interfaces Parameter as ``ros2 param set`` sends it (any type, NOT_SET for None)."""
+    from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterType, ParameterValue
+
+    v = ParameterValue()
+    if value is None:
+        v.type = ParameterType.PARAMETER_NOT_SET
+    elif isinstance(value, bool):
+        v.type, v.bool_value = ParameterType.PARAMETER_BOOL, value
+    elif isinstance(value, int):
+        v.type, v.integer_value = ParameterType.PARAMETER_INTEGER, max(min(value, 2 ** 63 - 1), -2 ** 63)
+    elif isinstance(value, float):
+        v.type, v.double_value = ParameterType.PARAMETER_DOUBLE, value
+    elif isinstance(value, str):
+        v.type, v.string_value = ParameterType.PARAMETER_STRING, value
+    elif isinstance(value, bytes):
+        v.type, v.byte_array_value = ParameterType.PARAMETER_BYTE_ARRAY, [bytes([b]) for b in value]
+    elif all(isinstance(x, bool) for x in value):
+        v.type, v.bool_array_value = ParameterType.PARAMETER_BOOL_ARRAY, list(value)
+    elif all(isinstance(x, int) for x in value):
+        v.type, v.integer_array_value = ParameterType.PARAMETER_INTEGER_ARRAY, list(value)
+    elif all(isinstance(x, float) for x in value):
+        v.type, v.double_array_value = ParameterType.PARAMETER_DOUBLE_ARRAY, list(value)
+    else:
+        v.type, v.string_array_value = ParameterType.PARAMETER_STRING_ARRAY, [str(x) for x in value]
+    return ParameterMsg(name=name, value=v)

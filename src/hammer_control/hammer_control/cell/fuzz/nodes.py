@@ -30,6 +30,7 @@ IGNORED_TOPICS = ("/parameter_events", Topics.CLOCK)  # rclpy's own subscription
 TIMER_TICK_PROBABILITY = 0.05
 DISCOVERY_ENV = "ROS_AUTOMATIC_DISCOVERY_RANGE"
 RECORDING_NODES = (Nodes.RECORDER,)
+CORRUPTED_FILES = "input_*.yaml"  # the file targets' corrupted files (files.py)
 
 
 @contextmanager
@@ -93,10 +94,11 @@ class NodeHarness:
 
     def __init__(self, context, work_dir: Path, bag_path: Path) -> None:
         self.context = context
+        self.work_dir = work_dir
         self.nodes = {}
         for name, make in node_factories(work_dir, bag_path):
             self.nodes[name] = make(context)
-        self.now_s = 1.0
+        self.now_s = {name: 1.0 for name in self.nodes}  # each node's own simulated time
         self._clock_feeds = {name: self._clock_feed(node) for name, node in self.nodes.items()}
 
     @staticmethod
@@ -106,16 +108,17 @@ class NodeHarness:
         return next((s.callback for s in node.subscriptions if s.topic_name == Topics.CLOCK), None)
 
     def advance(self, name: str) -> float:
-        """One sample period on, given to the node's clock (if it runs on simulated time)."""
+        """One sample period on in the node's time, given to its clock (if it runs on
+        simulated time): every input is one sample after the node's previous one."""
         from rosgraph_msgs.msg import Clock
 
-        self.now_s += SAMPLE_PERIOD_S
+        now_s = self.now_s[name] = self.now_s[name] + SAMPLE_PERIOD_S
         feed = self._clock_feeds.get(name)
         if feed is not None:
             msg = Clock()
-            s_to_stamp(self.now_s, msg.clock)
+            s_to_stamp(now_s, msg.clock)
             feed(msg)
-        return self.now_s
+        return now_s
 
     def close(self) -> None:
         from hammer_msgs_py.runtime import close_node
@@ -197,6 +200,9 @@ class NodeHarness:
             spec = rng.choice(specs)
             param_name = spec.name if rng.random() > 0.03 else weird_string(rng, (spec.name,))
             value = parameter_value(rng, spec)
+            corrupted = sorted(self.work_dir.glob(CORRUPTED_FILES))
+            if spec.name.endswith("_file") and corrupted and rng.random() < 0.5:
+                value = str(rng.choice(corrupted))  # read when the node next uses it
 
             def apply() -> str:
                 request = SetParameters.Request(parameters=[to_parameter_msg(param_name, value)])

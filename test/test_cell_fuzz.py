@@ -11,7 +11,6 @@ import sys
 import pytest
 
 from hammer_control.cell.fuzz import run_fuzz
-from hammer_control.cell.fuzz.graph import graph_topic_count
 
 SEED = 7
 INPUTS = 500
@@ -53,7 +52,9 @@ def test_every_target_is_tried_and_every_validator_refuses_something(small_run):
 
 def test_the_graph_sample_covers_every_live_input_topic(small_run):
     graph = {name: s for name, s in small_run["targets"].items() if name.startswith("graph:")}
-    assert len(graph) == graph_topic_count() >= 6
+    assert set(graph) == {f"graph:{t}" for t in ("/hammer/adc", "/hammer/state", "/hammer/reference",
+                                                   "/hammer/servo_valve/command",
+                                                   "/hammer/controller/status", "/joy")}
     assert all(s["refused"] == s["tried"] > 0 for s in graph.values())
 
 

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import random
 import time
-from pathlib import Path
 
 from hammer_msgs_py import contract
 from hammer_msgs_py.names import Nodes, Topics
@@ -29,6 +28,7 @@ REFUSAL_TIMEOUT_S = 15.0
 ALIVE_TIMEOUT_S = 10.0
 REPUBLISH_S = 0.5
 MAX_DRAWS = 200  # draws of a mutated message until the contract refuses one
+INPUTS_PER_1000 = 2  # the graph sample's share of a run's inputs
 
 
 def graph_nodes(context):
@@ -117,15 +117,6 @@ def _spin_until(executor, predicate, timeout_s: float, every=None, every_s: floa
     return True
 
 
-def graph_topic_count() -> int:
-    """Contract topics with an adapter that a node of the graph subscribes to (one input each
-    at least); the contract names their subscribers."""
-    return sum(1 for spec in contract.TOPICS if spec.adapter is not None
-               and any(n in spec.subscribers for n in (Nodes.PLANT_SIM, Nodes.SENSOR_DRIVER,
-                                                         Nodes.CONTROLLER, Nodes.PLANNER,
-                                                         Nodes.HANDLE_TELEOP)))
-
-
 def _bad_input(rng: random.Random, spec, cls, raw_only: bool, now_s: float):
     from hammer_msgs_py.wire import serialize
 
@@ -139,8 +130,10 @@ def _bad_input(rng: random.Random, spec, cls, raw_only: bool, now_s: float):
     raise Defect(f"no refused input for {spec.name} in {MAX_DRAWS} draws")
 
 
-def graph_sample(seed: int, count: int, tally, work_dir: Path, progress=None) -> None:
-    """``count`` graph-level inputs, recorded in ``tally`` as targets ``graph:<topic>``."""
+def graph_sample(seed: int, count: int | None, tally, budget: int, progress=None) -> int:
+    """Graph-level inputs, recorded in ``tally`` as targets ``graph:<topic>``: ``count``, or
+    by default ``INPUTS_PER_1000`` of ``budget`` and at least one per live input topic
+    (never more than ``budget``). Returns how many ran."""
     from hammer_msgs_py.runtime import close_nodes, make_executor
 
     with isolated_context() as context:
@@ -153,6 +146,9 @@ def graph_sample(seed: int, count: int, tally, work_dir: Path, progress=None) ->
             started = _spin_until(executor, lambda: all(v is not None for v in probe.refusals.values())
                                   and all(probe.samples.values()), START_TIMEOUT_S)
             topics = sorted(probe.inputs)
+            if count is None:
+                count = max(len(topics), budget * INPUTS_PER_1000 // 1000)
+            count = min(count, budget)
             rngs = {t: target_rng(seed, f"graph:{t}") for t in topics}
             for k in range(count):
                 topic = topics[k % len(topics)]
@@ -172,6 +168,7 @@ def graph_sample(seed: int, count: int, tally, work_dir: Path, progress=None) ->
         finally:
             close_nodes(executor, [probe.node, *nodes.values()])
             executor.shutdown()
+    return count
 
 
 def _graph_trial(executor, probe: GraphProbe, topic: str, rng: random.Random, started: bool) -> Trial:

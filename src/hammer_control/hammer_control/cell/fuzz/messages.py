@@ -7,6 +7,7 @@ message) and every field mutation, so a new topic is fuzzed without editing this
 from __future__ import annotations
 
 import dataclasses
+import importlib
 import random
 
 from hammer_msgs_py import labelled, names
@@ -93,16 +94,16 @@ def valid_example(adapter, msg_type, rng: random.Random, now_s: float):
 
 
 # ------------------------------------------------------------------ generic mutation
-def _slots(msg, prefix=()):
+def _slots(msg):
     """(owner, field name, type string) of every field of a message, nested ones included."""
     for field, type_name in msg.get_fields_and_field_types().items():
         yield msg, field, type_name
         value = getattr(msg, field)
         if hasattr(value, "get_fields_and_field_types"):
-            yield from _slots(value, prefix + (field,))
+            yield from _slots(value)
         elif type_name.startswith("sequence<") and "/" in type_name:
             for item in value:
-                yield from _slots(item, prefix + (field,))
+                yield from _slots(item)
 
 
 def _element_type(type_name: str) -> str:
@@ -125,10 +126,17 @@ def _scalar(rng, type_name: str, current=None):
     return None
 
 
+def _message_class(type_name: str):
+    """The class of a nested message type as rosidl names it (``pkg/Type``)."""
+    package, name = type_name.split("/")[0], type_name.split("/")[-1]
+    return getattr(importlib.import_module(f"{package}.msg"), name)
+
+
 def _new_element(rng, element_type: str, like):
-    if "/" in element_type:  # a message: copy a neighbour, or the default
-        cls = type(like) if like is not None else None
-        return (cls() if cls is not None else None) if rng.random() < 0.3 or like is None else _copy(like)
+    if "/" in element_type:  # a message: a copy of a neighbour, or the default one
+        if like is not None and rng.random() < 0.7:
+            return _copy(like)
+        return mutate_message(rng, _message_class(element_type)())
     return _scalar(rng, element_type, like)
 
 

@@ -236,16 +236,14 @@ class NodeHarness:
 
             return Trial(apply, lambda: f"call {srv.srv_name} {request!r}")
 
-        # Trigger services of the recorder and player have nothing to refuse.
-        refuses = any(s.srv_type.Request.get_fields_and_field_types() or name in _REFUSING_TRIGGERS
-                      for s in services)
-        return Target(f"services:{name}", make, refuses=refuses)
+        # The recorder's triggers have nothing to refuse (pause, resume, split always can).
+        return Target(f"services:{name}", make, refuses=name in _REFUSING_SERVICE_NODES)
 
 
 _SERVICE_NAMES = {s.name: s for s in contract.SERVICES}
-# Trigger services whose request has no payload but whose answer depends on the node's
-# state: they refuse (strike while not armed, reset without an estop, step while playing).
-_REFUSING_TRIGGERS = (Nodes.CONTROLLER, Nodes.PLANNER, Nodes.PLAYER)
+# Nodes whose services refuse depending on the node's state (arm without a fresh state,
+# strike while not armed, step while playing).
+_REFUSING_SERVICE_NODES = (Nodes.CONTROLLER, Nodes.PLANNER, Nodes.PLAYER)
 
 
 # ------------------------------------------------------------------ parameter values

@@ -117,3 +117,31 @@ def test_the_command_line_has_help():
     proc = subprocess.run([sys.executable, "-m", "hammer_control.cell.fuzz", "--help"],
                           capture_output=True, text=True, timeout=120, env=ENV)
     assert proc.returncode == 0 and "--inputs" in proc.stdout and "--seed" in proc.stdout
+
+
+def test_the_fuzzed_nodes_are_invisible_to_the_rest_of_the_domain(ros_context, executor):
+    # A fuzzed controller publishes valve commands: no node of a real cell may hear them.
+    import rclpy.node
+    from std_msgs.msg import Float64
+
+    from conftest import spin_until
+    from hammer_control.cell.fuzz.nodes import isolated_context
+    from hammer_msgs_py.names import Topics
+    from hammer_msgs_py.qos import SAMPLE_QOS
+
+    watcher = rclpy.node.Node("fuzz_watcher", context=ros_context)
+    visible = rclpy.node.Node("visible_publisher", context=ros_context)
+    executor.add_node(watcher)
+    executor.add_node(visible)
+    with isolated_context() as fuzz_context:
+        hidden = rclpy.node.Node("hidden_publisher", context=fuzz_context)
+        hidden.create_publisher(Float64, Topics.VALVE_COMMAND, SAMPLE_QOS)
+        hidden_peer = rclpy.node.Node("hidden_peer", context=fuzz_context)
+        visible.create_publisher(Float64, Topics.VALVE_COMMAND, SAMPLE_QOS)
+        # The visible publisher is discovered; by then the hidden one would have been too.
+        assert spin_until(executor, lambda: watcher.count_publishers(Topics.VALVE_COMMAND) >= 1, 10.0)
+        assert spin_until(executor, lambda: hidden_peer.count_publishers(Topics.VALVE_COMMAND) >= 1, 10.0)
+        assert watcher.count_publishers(Topics.VALVE_COMMAND) == 1
+        assert "hidden_publisher" not in watcher.get_node_names()
+        hidden.destroy_node()
+        hidden_peer.destroy_node()

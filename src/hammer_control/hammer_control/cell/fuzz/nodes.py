@@ -35,22 +35,25 @@ CORRUPTED_FILES = "input_*.yaml"  # the file targets' corrupted files (files.py)
 
 @contextmanager
 def isolated_context(domain_id: int | None = None):
-    """An rclpy Context whose participant discovers nothing (in-process only)."""
+    """An rclpy Context whose participant discovers nothing (in-process only). rcl reads the
+    discovery range at init, so the environment is changed for that call only."""
     import rclpy
 
     previous = os.environ.get(DISCOVERY_ENV)
     os.environ[DISCOVERY_ENV] = "OFF"
     context = rclpy.Context()
     try:
-        rclpy.init(context=context, domain_id=domain_id if domain_id is not None
-                   else int(os.environ.get("ROS_DOMAIN_ID", "0") or 0))
+        try:
+            rclpy.init(context=context, domain_id=domain_id if domain_id is not None
+                       else int(os.environ.get("ROS_DOMAIN_ID", "0") or 0))
+        finally:
+            if previous is None:
+                os.environ.pop(DISCOVERY_ENV, None)
+            else:
+                os.environ[DISCOVERY_ENV] = previous
         yield context
     finally:
         rclpy.try_shutdown(context=context)
-        if previous is None:
-            os.environ.pop(DISCOVERY_ENV, None)
-        else:
-            os.environ[DISCOVERY_ENV] = previous
 
 
 def sim_time():

@@ -138,27 +138,20 @@ class FileHarness:
         return Target(name, make)
 
     def _params_trial(self, rng: random.Random) -> Trial:
-        from hammer_msgs_py.runtime import init_context
-        from .nodes import node_factories
+        from .nodes import isolated_context, node_factories
 
         node_name = rng.choice(PARAMS_FILE_NODES)
         data = corrupt_yaml(rng, self.params[node_name])
         path = self._path(".yaml")
 
         def apply() -> str:
-            import rclpy
-
             path.write_bytes(data)
-            factories = dict(node_factories(self.work_dir, self.bag))
-            context = rclpy.Context()
+            make = dict(node_factories(self.work_dir, self.bag))[node_name]
             try:
-                init_context(["--ros-args", "--params-file", str(path)], context=context)
-                node = factories[node_name](context)
-                node.destroy_node()
+                with isolated_context([node_name, "--ros-args", "--params-file", str(path)]) as context:
+                    make(context).destroy_node()
             except ContractError:
                 return REFUSED
-            finally:
-                rclpy.try_shutdown(context=context)
             return ACCEPTED
 
         return Trial(apply, lambda: f"{node_name} --params-file {path.name}: {data!r}")

@@ -34,18 +34,21 @@ CORRUPTED_FILES = "input_*.yaml"  # the file targets' corrupted files (files.py)
 
 
 @contextmanager
-def isolated_context(domain_id: int | None = None):
-    """An rclpy Context whose participant discovers nothing (in-process only). rcl reads the
-    discovery range at init, so the environment is changed for that call only."""
+def isolated_context(args=None, domain_id: int | None = None):
+    """An rclpy Context whose participant discovers nothing (in-process only), started with
+    ``args`` as a node's command line (ContractError for ROS arguments rcl refuses). rcl
+    reads the discovery range at init, so the environment is changed for that call only."""
     import rclpy
+
+    from hammer_msgs_py.runtime import init_context
 
     previous = os.environ.get(DISCOVERY_ENV)
     os.environ[DISCOVERY_ENV] = "OFF"
     context = rclpy.Context()
     try:
         try:
-            rclpy.init(context=context, domain_id=domain_id if domain_id is not None
-                       else int(os.environ.get("ROS_DOMAIN_ID", "0") or 0))
+            init_context(args, context=context, domain_id=domain_id if domain_id is not None
+                         else int(os.environ.get("ROS_DOMAIN_ID", "0") or 0))
         finally:
             if previous is None:
                 os.environ.pop(DISCOVERY_ENV, None)
@@ -93,7 +96,7 @@ def refusal_total(node) -> int | None:
 
 
 class NodeHarness:
-    """The in-process nodes, the simulated time they share, and their targets."""
+    """The in-process nodes, each one's simulated time, and their targets."""
 
     def __init__(self, context, work_dir: Path, bag_path: Path) -> None:
         self.context = context
@@ -129,7 +132,7 @@ class NodeHarness:
         for node in reversed(list(self.nodes.values())):
             try:
                 close_node(node)
-            except Exception:
+            except Exception:  # a node left in a fuzzed state must not lose the run's counts
                 pass
         self.nodes.clear()
 

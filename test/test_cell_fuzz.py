@@ -60,8 +60,14 @@ def test_the_graph_sample_covers_every_live_input_topic(small_run):
 
 def test_the_same_seed_gives_the_same_counts(small_run):
     again = run_fuzz(SEED, INPUTS)
-    keys = ("fuzz_inputs", "fuzz_refused", "fuzz_accepted", "fuzz_crashes", "targets")
+    keys = ("fuzz_inputs", "fuzz_refused", "fuzz_accepted", "fuzz_crashes")
     assert {k: again[k] for k in keys} == {k: small_run[k] for k in keys}
+
+    def counts(result):
+        return {name: {k: v for k, v in s.items() if k != "seconds"}
+                for name, s in result["targets"].items()}
+
+    assert counts(again) == counts(small_run)
 
 
 def test_an_exception_escaping_a_callback_is_a_crash(monkeypatch):

@@ -50,10 +50,12 @@ class TargetStats:
     accepted: int = 0
     crashes: int = 0
     known_crashes: int = 0
+    seconds: float = 0.0  # wall time in this target's trials (not part of the counts)
 
     def as_dict(self) -> dict:
-        return {"refuses": self.refuses, "tried": self.tried, "refused": self.refused, "accepted": self.accepted,
-                "crashes": self.crashes, "known_crashes": self.known_crashes}
+        return {"refuses": self.refuses, "tried": self.tried, "refused": self.refused,
+                "accepted": self.accepted, "crashes": self.crashes,
+                "known_crashes": self.known_crashes, "seconds": round(self.seconds, 3)}
 
 
 @dataclass
@@ -62,9 +64,10 @@ class Tally:
     crash_reports: list[dict] = field(default_factory=list)
 
     def record(self, target: Target, trial: Trial | None, outcome: str | None,
-               error: BaseException | None = None) -> None:
+               error: BaseException | None = None, seconds: float = 0.0) -> None:
         stats = self.targets.setdefault(target.name, TargetStats(target.refuses))
         stats.tried += 1
+        stats.seconds += seconds
         if error is None:
             if outcome == REFUSED:
                 stats.refused += 1
@@ -133,13 +136,14 @@ def run_schedule(targets: list[Target], seed: int, inputs: int, tally: Tally,
     step = max(1, len(schedule) // 10)
     for done, i in enumerate(schedule, 1):
         target, trial = targets[i], None
+        trial_started = time.perf_counter()
         try:
             trial = target.make(rngs[i])
             outcome = trial.apply()
         except Exception as error:  # any escape is the finding
-            tally.record(target, trial, None, error)
+            tally.record(target, trial, None, error, time.perf_counter() - trial_started)
         else:
-            tally.record(target, trial, outcome)
+            tally.record(target, trial, outcome, seconds=time.perf_counter() - trial_started)
         if progress is not None and (done % step == 0 or done == len(schedule)):
             t = tally.totals()
             progress(f"[{label}] {done}/{len(schedule)} inputs  {t['fuzz_refused']} refused  "

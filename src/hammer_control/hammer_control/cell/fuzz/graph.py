@@ -154,13 +154,14 @@ def graph_sample(seed: int, count: int | None, tally, budget: int, progress=None
                 topic = topics[k % len(topics)]
                 target = Target(f"graph:{topic}", lambda rng: None)
                 trial = None
+                trial_started = time.perf_counter()
                 try:
                     trial = _graph_trial(executor, probe, topic, rngs[topic], started)
                     outcome = trial.apply()
                 except Exception as error:
-                    tally.record(target, trial, None, error)
+                    tally.record(target, trial, None, error, time.perf_counter() - trial_started)
                 else:
-                    tally.record(target, trial, outcome)
+                    tally.record(target, trial, outcome, seconds=time.perf_counter() - trial_started)
             if progress is not None:
                 t = tally.totals()
                 progress(f"[graph] {count} inputs on {len(topics)} live topics; totals "

@@ -243,8 +243,10 @@ class NodeHarness:
 
             return Trial(apply, lambda: f"call {srv.srv_name} {request!r}")
 
-        # The recorder's triggers have nothing to refuse (pause, resume, split always can).
-        return Target(f"services:{name}", make, refuses=name in _REFUSING_SERVICE_NODES)
+        # The recorder's triggers have nothing to refuse (pause, resume, split always can),
+        # and a split closes and opens a bag file (tens of ms): fewer of them.
+        return Target(f"services:{name}", make, refuses=name in _REFUSING_SERVICE_NODES,
+                      weight=0.25 if name in RECORDING_NODES else 1.0)
 
 
 _SERVICE_NAMES = {s.name: s for s in contract.SERVICES}

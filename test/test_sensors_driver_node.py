@@ -37,8 +37,12 @@ class Rig:
     """A driver node plus a test node that feeds frames and collects states/diagnostics."""
 
     def __init__(self, context, executor, **params):
+        # Frames are sent faster than their stamps advance (DT each): a clock tolerance wide
+        # enough that their lead on the node's clock is no disagreement (test_clock_offset.py).
+        params.setdefault("clock_tolerance_s", 10.0)
         overrides = [Parameter(k, value=v) for k, v in params.items()]
         self.driver = SensorDriverNode(context=context, parameter_overrides=overrides)
+        self.t0 = self.driver.get_clock().now().nanoseconds * 1e-9  # the stamps' start
         self.node = Node("sensor_test_rig", context=context)
         executor.add_node(self.driver)
         executor.add_node(self.node)
@@ -67,7 +71,7 @@ class Rig:
             jitter = 0.003 * ((k * 7919) % 5 - 2)  # varying volts: no channel looks frozen
             rv = ram_v(ram_m) + jitter if ram_volts is None else ram_volts
             sv = servo_v(servo_m) + jitter if servo_volts is None else servo_volts
-            self.pub.publish(AdcFrame(1.0 + k * DT, k, rv, sv).to_msg())
+            self.pub.publish(AdcFrame(self.t0 + k * DT, k, rv, sv).to_msg())
             self._wait_handled()
 
     def send_raw(self, labels, values):
@@ -113,7 +117,8 @@ def test_one_state_per_frame_with_sample_stamp(ros_context, executor):
     assert rig.wait_states(60)
     spin_for(executor, 0.05)
     assert len(rig.states) == 60  # exactly one per frame
-    assert [s.sample_time_s for s in rig.states] == pytest.approx([1.0 + k * DT for k in range(60)])
+    assert [s.sample_time_s for s in rig.states] == pytest.approx([rig.t0 + k * DT for k in range(60)],
+                                                                  rel=0.0, abs=1e-6)
     assert rig.states[-1].ram_position_m == pytest.approx(0.42, abs=0.002)
     assert rig.states[-1].servo_position_m == pytest.approx(0.01, abs=1e-4)
     assert rig.wait_diag(lambda d: level(d) == OK and status_counters(d).get("states") == "60")
@@ -123,7 +128,7 @@ def test_nan_frame_refused_error_then_next_frame_measured(ros_context, executor)
     rig = Rig(ros_context, executor, **QUIET)
     rig.send(n=20)
     assert rig.wait_states(20)
-    rig.send_raw(LABELS, [1.0 + rig.k * DT, rig.k, math.nan, servo_v(0.0)])
+    rig.send_raw(LABELS, [rig.t0 + rig.k * DT, rig.k, math.nan, servo_v(0.0)])
     assert rig.wait_diag(lambda d: level(d) == ERROR and "ram reading is nan" in d.message)
     assert status_counters(rig.last_diag())["refused_non_finite"] == "1"
     assert len(rig.states) == 20  # no state for the NaN frame

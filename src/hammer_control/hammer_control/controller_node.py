@@ -8,6 +8,10 @@ The control law lives in controllers.py, the reference in reference.py, the safe
 logic in safety.py, the safe states' valve command in safe_valve.py; this module only
 wires them to ROS. A reference's header.frame_id picks its valve window
 (ReferenceWindow: tracking or forging).
+Clocks (hammer_msgs_py.clock_offset, docs/DEPLOYMENT.md): a reference starting more than
+clock_tolerance_s after the newest state's stamp is refused, one starting more than that
+before it is started now; state stamps further than that from this node's clock are
+reported and arming is refused while they are.
 """
 from __future__ import annotations
 
@@ -23,6 +27,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from hammer_msgs_py.adapters import (ControllerStatus, HammerState, ReferenceTrajectory, ValveCommand,
                                      SERVO_POSITION_RANGE_M, RAM_POSITION_RANGE_M)
+from hammer_msgs_py.clock_offset import StampCheck, StreamClockOffset, describe_offset, offset_ms
 from hammer_msgs_py.diagnostics import ERROR, OK, WARN, DiagnosticReport
 from hammer_msgs_py.errors import ContractError
 from hammer_msgs_py.names import (CONTROLLER_MODES, SAFE_VALVE_CURRENT_MA, Nodes,
@@ -42,7 +47,8 @@ _SAFE_VALVE_PARAMS = ("valve_limit_ma", "strike_edge_closed_below_m", "pilot_rev
 _COUNTERS = ("states", "states_refused", "commands", "references_accepted",
              "references_accepted_forging", "references_refused",
              "references_refused_not_armed", "parameters_refused", "watchdog_trips", "estops",
-             "arm_refused", "control_errors", "safe_reverse_commands", "watchdog_deferrals")
+             "arm_refused", "control_errors", "safe_reverse_commands", "watchdog_deferrals",
+             "references_refused_clock", "references_started_late", "state_clock_disagreements")
 
 
 def _clamp(value, bounds):
@@ -64,6 +70,8 @@ class ControllerNode(Node):
         except ValueError as err:
             raise ContractError("controller", str(config), str(err)) from None
         self.safety = SafetyStateMachine(values["state_timeout_s"])
+        self.state_clock = StreamClockOffset(values["clock_tolerance_s"])
+        self.reference_start = StampCheck(values["clock_tolerance_s"])
         self._safe_values = {k: values[k] for k in _SAFE_VALVE_PARAMS}
         self.safe_valve = self._safe_valve_config(self._safe_values)
         self.watchdog_reverse = WatchdogReverse()
@@ -140,6 +148,14 @@ class ControllerNode(Node):
             r.values["window"] = "none"
             r.values["servo_limit_m"] = "none"
         r.values["last_refusal"] = self.last_refusal
+        r.counters["state_clock_disagreements"] = self.state_clock.windows_beyond
+        disagreement = self.state_clock.disagreement_s
+        if disagreement is not None:
+            r.set(max(level, WARN), f"{message}; {self._state_clock_problem(disagreement)}")
+        r.values["clock_tolerance_s"] = f"{self.reference_start.tolerance_s:g}"
+        r.values.update(self.state_clock.values("state_stamp"))
+        r.values["reference_start_offset_ms"] = offset_ms(self.reference_start.last_offset_s)
+        r.values["reference_start_offset_beyond_ms"] = offset_ms(self.reference_start.last_beyond_s)
         # Wall time between two state messages arriving, while armed, since the last arm:
         # how far the control loop was from its sample period (a realtime figure).
         r.values["max_state_gap_ms"] = f"{1e3 * self.max_state_gap_s:.2f}"
@@ -167,7 +183,14 @@ class ControllerNode(Node):
             self.safe_valve = safe_config
         if "state_timeout_s" in accepted:
             self.safety.state_timeout_s = float(accepted["state_timeout_s"])
+        if "clock_tolerance_s" in accepted:
+            self.state_clock.tolerance_s = self.reference_start.tolerance_s = \
+                float(accepted["clock_tolerance_s"])
         return None
+
+    def _state_clock_problem(self, offset_s):
+        return (f"state stamps {describe_offset(offset_s)} of this node's clock (tolerance "
+                f"{self.state_clock.tolerance_s:g} s): the hosts' clocks disagree")
 
     # ------------------------------------------------------------------ the sample
     def _on_state(self, raw):
@@ -187,6 +210,8 @@ class ControllerNode(Node):
             return
         now = self._now_s(state.sample_time_s)
         self.report.count("states")
+        # On simulated time a stamp up to MAX_STAMP_LEAD_S ahead is the time (offset 0).
+        self.state_clock.observe(state.sample_time_s - now, now)
         # The gap from a state that came while armed: one long enough to trip the watchdog
         # is counted too (the trip has left ARMED by the time the late state arrives).
         arrived_s = time.monotonic()
@@ -300,6 +325,23 @@ class ControllerNode(Node):
         points = [TrajectoryPoint(t, p, None if velocities is None else velocities[i])
                   for i, (t, p) in enumerate(zip(traj.times_s, traj.positions_m))]
         now = self.last_state.sample_time_s
+        # Its start against the time it will be sampled at: the newest state's stamp (a
+        # start of 0 means now).  Ahead beyond the tolerance: refused, since the publisher's
+        # clock disagrees and waiting would hide it; behind: started now, as any late one.
+        if traj.start_time_s != 0.0:
+            offset_s = traj.start_time_s - now
+            verdict = self.reference_start.observe(offset_s)
+            if verdict > 0:
+                self._refuse("references_refused_clock",
+                             f"reference refused: starts {describe_offset(offset_s)} of the "
+                             f"newest state (tolerance {self.reference_start.tolerance_s:g} s): "
+                             "its publisher's clock disagrees with the sensor driver's")
+                return
+            if verdict < 0:
+                self.report.count("references_started_late")
+                self.get_logger().warning(
+                    f"reference starts {describe_offset(offset_s)} of the newest state (tolerance "
+                    f"{self.reference_start.tolerance_s:g} s): started now", throttle_duration_sec=1.0)
         try:
             self.reference.set_trajectory(traj.start_time_s, points, now_s=now,
                                           measured_m=self.last_state.ram_position_m,
@@ -321,6 +363,9 @@ class ControllerNode(Node):
     def _on_arm(self, request, response):
         if request.data and self.safety.armed:
             ok, message = True, "already armed"     # idempotent: no reset of the law
+        elif request.data and self.state_clock.disagreement_s is not None:
+            ok, message = False, self._state_clock_problem(self.state_clock.disagreement_s)
+            self._refuse("arm_refused", f"arm refused: {message}")
         elif request.data:
             ok, message = self.safety.arm(True, self._now_s())
             if ok:

@@ -6,6 +6,7 @@ docs/CONTROL.md. Every one except the read-only ones can be changed live.
 """
 from __future__ import annotations
 
+from .clock_offset import clock_tolerance_spec
 from .names import CONTROLLER_MODES, SERVO_STROKE_M, VALVE_CURRENT_MAX_MA, Nodes
 from .parameters import ParamSpec, register
 
@@ -16,6 +17,8 @@ CONTROLLER_PARAMS = register(Nodes.CONTROLLER, (
               min=1e-4, max=0.1, read_only=True),
     ParamSpec("state_timeout_s", 0.02, "watchdog: state older than this trips to the safe valve current",
               "s", min=0.001, max=1.0),
+    clock_tolerance_spec("a reference's start stamp against the newest state's, each state's "
+                         "stamp against this node's clock"),
     ParamSpec("diagnostics_period_s", 1.0, "period of the /diagnostics report", "s",
               min=0.05, max=60.0, read_only=True),
     ParamSpec("kp", 100.0, "initial proportional gain k_p' (servo mm per ram m)", "mm/m",
@@ -73,5 +76,5 @@ CONTROLLER_PARAMS = register(Nodes.CONTROLLER, (
 ))
 
 # Parameters that belong to the node, not to the control law.
-NODE_ONLY = ("state_timeout_s", "diagnostics_period_s", "strike_edge_closed_below_m",
-             "pilot_reverse_speed_mps")
+NODE_ONLY = ("state_timeout_s", "clock_tolerance_s", "diagnostics_period_s",
+             "strike_edge_closed_below_m", "pilot_reverse_speed_mps")

@@ -9,6 +9,7 @@ response.  docs/PLANNER.md explains each default.
 """
 from __future__ import annotations
 
+from .clock_offset import clock_tolerance_spec
 from .names import Nodes, RAM_HEIGHT_MAX_M
 from .parameters import ParamSpec, register
 
@@ -66,6 +67,7 @@ PLANNER_PARAMS = register(Nodes.PLANNER, (
     ParamSpec("controller_status_timeout_s", 0.1,
               "a program starts and runs only while the controller's status says armed and lags "
               "the newest state by at most this (sample clock)", "s", min=0.004, max=5.0),
+    clock_tolerance_spec("a controller status's stamp against the newest state's"),
     ParamSpec("diagnostics_period_s", 1.0, "period of the /diagnostics report", "s",
               min=0.05, max=60.0, read_only=True),
 ))

@@ -6,6 +6,7 @@ Per-channel names are ``<channel>.<setting>`` with channel ``ram`` or ``servo``.
 """
 from __future__ import annotations
 
+from .clock_offset import clock_tolerance_spec
 from .names import Nodes
 from .parameters import ParamSpec, register
 
@@ -107,6 +108,7 @@ SENSOR_DRIVER_PARAMS = register(Nodes.SENSOR_DRIVER, (
               min=1e-4, max=60.0),
     ParamSpec("warn_hold_s", 2.0, "a transient WARN (or a cleared ERROR) stays visible this long",
               "s", min=1e-3, max=600.0),
+    clock_tolerance_spec("each A/D frame's stamp against this node's clock (topic source)"),
     ParamSpec("diagnostics_period_s", 1.0, "period of the /diagnostics report", "s",
               min=0.01, max=60.0, read_only=True),
     ParamSpec("source", SOURCE_TOPIC, "where A/D frames come from: the /hammer/adc topic or a bag",

@@ -4,6 +4,10 @@ Backends: the ``/hammer/adc`` topic (default) or a bag (``-p source:=bag -p bag_
 Every valid frame gives exactly one state, stamped with the frame's sample time, unless
 the health monitor is in ERROR; then the state is withheld and /diagnostics says why.
 Bad frames are refused, counted, and the node keeps running.
+Each frame's stamp is compared with this node's clock (topic source): an offset beyond
+``clock_tolerance_s`` is reported (WARN) and counted; the state still carries the frame's
+stamp, so the control path stays on the A/D card's timeline, and the controller, which
+sees the same offset, refuses to arm (docs/DEPLOYMENT.md).
 """
 from __future__ import annotations
 
@@ -17,7 +21,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from hammer_msgs_py.adapters import AdcFrame, HammerState
-from hammer_msgs_py.diagnostics import DiagnosticReport
+from hammer_msgs_py.clock_offset import StreamClockOffset, describe_offset
+from hammer_msgs_py.diagnostics import OK, WARN, DiagnosticReport
 from hammer_msgs_py.errors import ContractError
 from hammer_msgs_py.names import Nodes, Topics
 from hammer_msgs_py.parameters import declare
@@ -65,6 +70,8 @@ class SensorDriverNode(Node):
         except ValueError as err:
             raise ContractError("sensor_driver parameters", "", str(err)) from None
         self.core = DriverCore(config)
+        # A bag's frames carry the recording's stamps: not compared with this clock.
+        self.frame_clock = StreamClockOffset(self._values["clock_tolerance_s"])
         self.report = DiagnosticReport(name=f"{self.get_name()}: sensor driver")
         self.last_refusal = ""
         self._withheld = False
@@ -103,6 +110,7 @@ class SensorDriverNode(Node):
             return str(err)
         self._values = merged
         self.core.reconfigure(config)
+        self.frame_clock.tolerance_s = float(merged["clock_tolerance_s"])
         return None
 
     # -- frames ----------------------------------------------------------------------------
@@ -122,6 +130,9 @@ class SensorDriverNode(Node):
             return
         now_s = self._now_s(frame.sample_time_s)
         self._last_frame_time_s = frame.sample_time_s
+        if self._bag is None:
+            # On simulated time a stamp up to MAX_STAMP_LEAD_S ahead is the time (offset 0).
+            self.frame_clock.observe(frame.sample_time_s - now_s, now_s)
         state = self.core.process(now_s, frame.sample_time_s, frame.sequence,
                                   frame.ram_position_v, frame.servo_position_v)
         if state is not None:
@@ -165,12 +176,20 @@ class SensorDriverNode(Node):
     def _reports(self) -> list[DiagnosticReport]:
         r = self.report
         level, message = self.core.summary(self._now_s())
+        disagreement = self.frame_clock.disagreement_s
+        if disagreement is not None:
+            problem = (f"A/D frame stamps {describe_offset(disagreement)} of this node's clock "
+                       f"(tolerance {self.frame_clock.tolerance_s:g} s): the clocks disagree")
+            level, message = max(level, WARN), problem if level == OK else f"{message}; {problem}"
         r.set(level, message)
         r.counters = dict(self.core.counters)
         r.counters["parameters_refused"] = self.parameter_refusals["refused"]
+        r.counters["frame_clock_disagreements"] = self.frame_clock.windows_beyond
         r.values = {"source": self._values["source"],
                     "state_published": str(not self._withheld).lower(),
-                    "last_refusal": self.last_refusal or "none"}
+                    "last_refusal": self.last_refusal or "none",
+                    "clock_tolerance_s": f"{self.frame_clock.tolerance_s:g}",
+                    **self.frame_clock.values("frame_stamp")}
         if self._bag is not None:
             r.values["bag_frames"] = f"{self._bag.delivered}/{self._bag.frame_count}"
             r.values["bag_finished"] = str(self._bag.finished).lower()

@@ -9,32 +9,58 @@ means the same in lockstep and on the wall clock.  A lag beyond ``timeout_s`` co
 once it has lasted ``timeout_s`` of the planner's own (monotonic) time: after the planner
 itself was busy, states may be taken from their queue before the statuses that arrived
 beside them, and that momentary lag is the planner's, not the controller's.
+
+A status stamped ahead of the newest state by more than ``clock_tolerance_s`` is refused
+(counted, its offset kept): no delay makes a status lead the state it answers, so its clock
+disagrees, and taken as the newest it would keep an old "armed" standing against every
+later status.  The watch keeps the status before it, whose lag then ends a program.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+
+from hammer_msgs_py.clock_offset import DEFAULT_CLOCK_TOLERANCE_S, StampCheck
 
 
 @dataclass
 class ControllerWatch:
     timeout_s: float = 0.1
+    clock_tolerance_s: float = DEFAULT_CLOCK_TOLERANCE_S
+    state_time_s: float | None = None  # sample time of the newest state
     status_time_s: float | None = None  # sample time of the newest controller status
     armed: bool = False
     estop_latched: bool = False
     lag_s: float = 0.0  # newest state's sample time minus the newest status's
     _lagging_since_s: float | None = None  # planner time the lag first exceeded the timeout
     _lagging_for_s: float = 0.0
+    status_lead: StampCheck = field(init=False)  # status stamps ahead of the newest state
 
-    def observe(self, sample_time_s: float, armed: bool, estop_latched: bool) -> None:
-        """One controller status sample; an older one than the newest seen is ignored."""
+    def __post_init__(self) -> None:
+        self.status_lead = StampCheck(self.clock_tolerance_s)
+
+    def set_clock_tolerance(self, tolerance_s: float) -> None:
+        self.clock_tolerance_s = self.status_lead.tolerance_s = float(tolerance_s)
+
+    def observe(self, sample_time_s: float, armed: bool, estop_latched: bool) -> float | None:
+        """One controller status sample; an older one than the newest seen is ignored.
+        Returns the offset of a status refused for leading the newest state beyond the clock
+        tolerance (None: taken or ignored as older)."""
+        if self.state_time_s is not None:
+            lead_s = sample_time_s - self.state_time_s
+            # Only a lead is judged here: a status behind the state is the lag below.
+            if lead_s > self.clock_tolerance_s:
+                self.status_lead.observe(lead_s)
+                return lead_s
         if self.status_time_s is not None and sample_time_s < self.status_time_s:
-            return
+            return None
         self.status_time_s = sample_time_s
         self.armed = bool(armed)
         self.estop_latched = bool(estop_latched)
+        return None
 
     def on_state(self, state_time_s: float, planner_time_s: float) -> None:
         """The newest state's sample time, and the planner's monotonic time on taking it."""
+        self.state_time_s = state_time_s
         if self.status_time_s is None:
             return
         self.lag_s = state_time_s - self.status_time_s

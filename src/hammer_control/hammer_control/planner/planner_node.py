@@ -4,7 +4,9 @@ A thin shell over the planner core: parameters (``hammer_msgs_py.params_planner`
 and describe the blow program, ``/hammer/planner/strike`` starts it, every state sample
 goes to the program, and what the program answers is published: a JointTrajectory on
 ``/hammer/reference``, one labelled report per blow on ``/hammer/blows``.
-``/hammer/planner/stop`` ends the program after a safe return.  An impossible request is
+``/hammer/planner/stop`` ends the program after a safe return.  Every reference is stamped
+with the sample time of the state it answers, never with this node's clock, so the
+planner's host clock does not enter the control path (docs/DEPLOYMENT.md).  An impossible request is
 refused with its reason (parameter result or service response) and counted on
 ``/diagnostics``; the node keeps running.
 """
@@ -21,6 +23,7 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from hammer_msgs_py.adapters import BlowReport, ControllerStatus, HammerState, ReferenceTrajectory
+from hammer_msgs_py.clock_offset import describe_offset, offset_ms
 from hammer_msgs_py.diagnostics import OK, WARN, DiagnosticReport
 from hammer_msgs_py.errors import ContractError
 from hammer_msgs_py.names import Nodes, ReferenceWindow, Services, Topics
@@ -39,7 +42,8 @@ from .settings import build_program, check_request, planner_config
 
 _COUNTERS = ("states", "states_refused", "strikes_accepted", "requests_refused", "blows",
              "references_published", "missed_blows", "strike_delays", "late_strikes", "stops",
-             "publish_errors", "blow_requests", "statuses", "statuses_refused", "programs_aborted")
+             "publish_errors", "blow_requests", "statuses", "statuses_refused", "programs_aborted",
+             "statuses_refused_clock")
 
 
 class PlannerNode(Node):
@@ -64,7 +68,8 @@ class PlannerNode(Node):
         self.program: BlowProgram | None = None
         self.last_sample: StateSample | None = None
         self.last_blow: BlowReport | None = None
-        self.controller = ControllerWatch(float(self.values["controller_status_timeout_s"]))
+        self.controller = ControllerWatch(float(self.values["controller_status_timeout_s"]),
+                                          float(self.values["clock_tolerance_s"]))
 
         self._reference_pub = self.create_publisher(JointTrajectory, Topics.REFERENCE, REFERENCE_QOS)
         self._blow_pub = self.create_publisher(Float64MultiArray, Topics.BLOWS, EVENT_QOS)
@@ -102,6 +107,8 @@ class PlannerNode(Node):
         r.values["controller"] = self.controller.not_ready_reason() or "armed"
         r.values["energy_ratio"] = f"{self.energy_learner.ratio:.4f}"
         r.values["lift_offset_m"] = f"{self.lift_learner.offset_m:.4f}"
+        r.values["clock_tolerance_s"] = f"{self.controller.clock_tolerance_s:g}"
+        r.values["status_lead_offset_beyond_ms"] = offset_ms(self.controller.status_lead.last_beyond_s)
         if self.last_blow is not None:
             b = self.last_blow
             r.values["last_energy_error_pct"] = (
@@ -121,6 +128,7 @@ class PlannerNode(Node):
         self.energy_learner.gain = config.energy_learning_gain
         self.lift_learner.gain = config.lift_offset_gain
         self.controller.timeout_s = float(merged["controller_status_timeout_s"])
+        self.controller.set_clock_tolerance(merged["clock_tolerance_s"])
         return None
 
     # ------------------------------------------------------------------ state
@@ -150,7 +158,12 @@ class PlannerNode(Node):
             self._refuse("statuses_refused", f"controller status refused: {err}")
             return
         self.report.count("statuses")
-        self.controller.observe(status.sample_time_s, status.armed, status.estop_latched)
+        lead_s = self.controller.observe(status.sample_time_s, status.armed, status.estop_latched)
+        if lead_s is not None:
+            self._refuse("statuses_refused_clock",
+                         f"controller status refused: stamped {describe_offset(lead_s)} of the newest "
+                         f"state (tolerance {self.controller.clock_tolerance_s:g} s): its clock "
+                         "disagrees with the sensor driver's")
 
     def _handle(self, event: ProgramEvent) -> None:
         if event.trajectory is not None:

@@ -39,11 +39,18 @@ class Processes:
         self.log_dir = log_dir
         self.procs: list[tuple[str, subprocess.Popen]] = []
 
-    def ros2_run(self, package: str, executable: str, *args: str) -> subprocess.Popen:
-        log = open(self.log_dir / f"{executable}-{len(self.procs)}.log", "w")
-        proc = subprocess.Popen([executable_path(package, executable), *args], env=install_env(),
+    def ros2_run(self, package: str, executable: str, *args: str, wrap=None,
+                 env: dict[str, str] | None = None) -> subprocess.Popen:
+        """Start it; ``wrap(argv)`` prefixes the command (a network namespace), ``env``
+        adds to the environment."""
+        return self.start(executable, [executable_path(package, executable), *args], wrap, env)
+
+    def start(self, name: str, argv, wrap=None, env: dict[str, str] | None = None) -> subprocess.Popen:
+        log = open(self.log_dir / f"{name}-{len(self.procs)}.log", "w")
+        argv = list(argv) if wrap is None else wrap(list(argv))
+        proc = subprocess.Popen(argv, env=dict(install_env(), **(env or {})),
                                 stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
-        self.procs.append((executable, proc))
+        self.procs.append((name, proc))
         return proc
 
     def dead(self) -> list[str]:

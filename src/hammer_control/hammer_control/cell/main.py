@@ -6,7 +6,8 @@ paper's three experiments is run with TC, PID (paper gains), PID (tuned) and fuz
 Results go to results/<timestamp>/ (results/latest links to it).
 
 Realtime (--realtime): the same graph against the wall clock, until Ctrl-C, for driving by
-hand from other terminals (arm, handle, planner strike, record).
+hand from other terminals (arm, handle, planner strike, record); with --no-planner only the
+control path, for a control box whose planner runs on another host (docs/DEPLOYMENT.md).
 """
 from __future__ import annotations
 
@@ -25,6 +26,9 @@ DEFAULT_RESULTS = Path(os.environ.get("HAMMER_RESULTS_DIR", "results"))
 def _add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--realtime", action="store_true",
                         help="run the graph against the wall clock until Ctrl-C")
+    parser.add_argument("--no-planner", action="store_true",
+                        help="with --realtime: plant_sim, sensor_driver and controller only (the "
+                             "control box); the planner runs elsewhere (docs/DEPLOYMENT.md)")
     parser.add_argument("--experiments", nargs="+", default=[e.name for e in EXPERIMENTS],
                         choices=[e.name for e in EXPERIMENTS], metavar="NAME",
                         help="experiments to run (default: step constant fast)")
@@ -42,10 +46,13 @@ def _add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def main(argv=None) -> int:
     args, argv = parse_args("cell", __doc__.strip().splitlines()[0], argv, _add_arguments)
+    if args.no_planner and not args.realtime:
+        print("cell: --no-planner needs --realtime", file=sys.stderr)
+        return 2
     if args.realtime:
         from .realtime import run_realtime
 
-        return run_realtime(argv, sample_rate_hz=args.sample_rate_hz)
+        return run_realtime(argv, sample_rate_hz=args.sample_rate_hz, with_planner=not args.no_planner)
     from .suite import run_suite
 
     return run_suite(experiments=args.experiments, controllers=args.controllers,

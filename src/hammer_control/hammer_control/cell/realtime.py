@@ -5,6 +5,8 @@ on one executor and nothing else; the planner runs in a process of its own, star
 stopped here.  The planner's work on a strike (inverting the energy model, planning the
 cycle: tens of milliseconds of Python) would otherwise run in a callback beside the plant's
 sample timer, and a late sample trips the controller's watchdog (docs/ARCHITECTURE.md).
+``--no-planner``: the control path alone, as on a control box whose planner runs on the
+operator's computer (docs/DEPLOYMENT.md).
 """
 from __future__ import annotations
 
@@ -30,7 +32,7 @@ PLANNER_STOP_TIMEOUT_S = 10.0
 CELL_WORKPIECE_HEIGHT_M = next(p.default for p in PLANT_SIM_PARAMS if p.name == "initial_workpiece_height_m")
 
 HOW_TO_DRIVE = """\
-cell (realtime): plant_sim, sensor_driver, controller ({mode}) in this process; planner in process {planner_pid}.
+cell (realtime): plant_sim, sensor_driver, controller ({mode}) in this process; {planner}.
 The controller starts disarmed (valve at its safe state: the ram rises to the top stop).
 From another terminal (. install/setup.sh first):
   install/hammer_control/lib/hammer_control/cellctl arm          # then estop / reset / disarm
@@ -59,8 +61,9 @@ def start_planner(argv) -> subprocess.Popen:
 
 
 def run_realtime(argv, *, sample_rate_hz: float = 250.0, mode: str = "fuzzy_pid",
-                 bag_path=None) -> int:
-    planner = start_planner(argv)  # before this process takes its CPUs and priority
+                 bag_path=None, with_planner: bool = True) -> int:
+    # The planner before this process takes its CPUs and priority.
+    planner = start_planner(argv) if with_planner else None
     nodes = []
     try:
         try:
@@ -82,8 +85,10 @@ def run_realtime(argv, *, sample_rate_hz: float = 250.0, mode: str = "fuzzy_pid"
             if not enter_realtime(priority) and priority > 0:
                 logger.warning(f"SCHED_FIFO priority {priority} not permitted here: "
                                "normal scheduling (run as root or with CAP_SYS_NICE)")
-            print(HOW_TO_DRIVE.format(mode=mode, planner_pid=planner.pid), flush=True)
-            planner_reported = False
+            where = (f"planner in process {planner.pid}" if planner is not None else
+                     "no planner here (--no-planner: start it on the operator's computer)")
+            print(HOW_TO_DRIVE.format(mode=mode, planner=where), flush=True)
+            planner_reported = planner is None
             while rclpy.ok() and not stop.requested:
                 executor.spin_once(timeout_sec=0.1)
                 if not planner_reported and planner.poll() is not None:
@@ -96,5 +101,5 @@ def run_realtime(argv, *, sample_rate_hz: float = 250.0, mode: str = "fuzzy_pid"
             close_nodes(executor, nodes)
             rclpy.try_shutdown()
     finally:
-        stop_processes([planner], timeout_s=PLANNER_STOP_TIMEOUT_S)
+        stop_processes([planner] if planner is not None else [], timeout_s=PLANNER_STOP_TIMEOUT_S)
     return 0

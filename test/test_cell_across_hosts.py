@@ -1,0 +1,136 @@
+"""The cell across two hosts, as docs/DEPLOYMENT.md deploys it, on one machine: two network
+namespaces joined by a veth pair with private addresses (bench/netns.py), DDS discovery on
+the subnet and UDP only, so every sample between them crosses the link.
+
+The control box (namespace a): `cell --realtime --no-planner` (plant_sim, sensor_driver,
+controller).  The pulpit (namespace b): planner, recorder, and the operator
+(test/cross_host_operator.py) who arms, strikes and waits for the blow report.  The bag
+recorded at the pulpit then holds the blow and every A/D frame, state and controller status
+of the recording, none lost.  Needs root and `ip` (CI runs as root); elsewhere it skips
+with the reason.  The namespaces are removed whatever happens.
+"""
+from __future__ import annotations
+
+import json
+import signal
+import sys
+from pathlib import Path
+
+import pytest
+
+from installed import ROOT, Processes
+from netns import NamespacePair, dds_env, unavailable_reason
+
+pytestmark = pytest.mark.slow
+
+SAMPLE_PERIOD_S = 0.004       # cell --realtime samples at 250 Hz
+REQUESTED_ENERGY_J = 12000.0  # the planner's default program: one 12 kJ blow
+STEP_TIMEOUT_S = 60.0         # generous, for a loaded machine; a normal run takes seconds
+
+
+@pytest.fixture
+def hosts():
+    reason = unavailable_reason()
+    if reason is not None:
+        pytest.skip(reason)
+    with NamespacePair() as pair:   # removed on the way out, also after a failure
+        yield pair
+
+
+@pytest.fixture
+def processes(hosts, tmp_path):     # after `hosts`, so stopped before the namespaces go
+    procs = Processes(tmp_path)
+    try:
+        yield procs
+    finally:
+        procs.stop()
+        print(procs.logs())
+
+
+def in_namespace(hosts, side):
+    return lambda argv: hosts.command(side, argv)
+
+
+def read_bag(path: Path) -> dict[str, list]:
+    from rclpy.serialization import deserialize_message
+    from std_msgs.msg import Float64MultiArray
+
+    from hammer_msgs_py.adapters import AdcFrame, BlowReport, ControllerStatus, HammerState
+    from hammer_msgs_py.names import Topics
+    from hammer_sensors.bag.reader import read_messages
+
+    decode = {Topics.ADC: AdcFrame.from_bytes, Topics.STATE: HammerState.from_bytes,
+              Topics.CONTROLLER_STATUS: ControllerStatus.from_bytes,
+              Topics.BLOWS: lambda raw: BlowReport.from_msg(deserialize_message(raw, Float64MultiArray))}
+    out: dict[str, list] = {topic: [] for topic in decode}
+    for topic, _type, _stamp_ns, raw in read_messages(path, list(decode)):
+        out[topic].append(decode[topic](raw))
+    return out
+
+
+def same_samples(times_a, times_b):
+    """The sample times of two recorded streams, over the span both cover, in ms ticks."""
+    low, high = max(times_a[0], times_b[0]), min(times_a[-1], times_b[-1])
+    ticks = lambda times: [round(t / SAMPLE_PERIOD_S) for t in times if low <= t <= high]
+    return ticks(times_a), ticks(times_b)
+
+
+def test_a_blow_struck_from_the_pulpit_across_the_link_is_recorded_there_whole(hosts, processes, tmp_path):
+    control_box, pulpit = in_namespace(hosts, "a"), in_namespace(hosts, "b")
+    env = dds_env()
+    # The loop itself stays on the control box; its watchdog gets 100 ms, as in the
+    # separate-process realtime test, since a host pause here is not what is tested.
+    processes.ros2_run("hammer_control", "cell", "--realtime", "--no-planner", "--ros-args",
+                       "-p", "state_timeout_s:=0.1", wrap=control_box, env=env)
+    processes.ros2_run("hammer_control", "planner", wrap=pulpit, env=env)
+    bag = tmp_path / "pulpit_bag"
+    recorder = processes.ros2_run("hammer_sensors", "record", "-o", str(bag), wrap=pulpit, env=env)
+    operator = processes.start("operator", [sys.executable, str(ROOT / "test" / "cross_host_operator.py"),
+                                            "--timeout-s", str(STEP_TIMEOUT_S)], wrap=pulpit, env=env)
+    operator.wait(timeout=5 * STEP_TIMEOUT_S)
+    recorder.send_signal(signal.SIGINT)
+    recorder.wait(timeout=STEP_TIMEOUT_S)
+    assert processes.dead() == ["record", "operator"], processes.logs()
+
+    log = next(tmp_path.glob("operator-*.log")).read_text()
+    result = json.loads(log.strip().splitlines()[-1])
+    assert result["ok"], result
+    blow = result["blow"]
+    assert blow["requested_energy_j"] == REQUESTED_ENERGY_J
+    # The first blow before learning, across the link: within 10 % as in the separate-
+    # process test (the reference crosses once, the loop not at all).
+    assert blow["delivered_energy_j"] == pytest.approx(REQUESTED_ENERGY_J, rel=0.10), blow
+    assert blow["workpiece_height_m"] < 0.18                # it landed and deformed the billet
+    assert result["planner"]["programs_aborted"] == "0", result["planner"]
+    # The clocks of both sides are one here: nothing may look like a disagreement.
+    assert result["controller"]["references_refused_clock"] == "0", result["controller"]
+    assert result["planner"]["statuses_refused_clock"] == "0", result["planner"]
+
+    recorded = read_bag(bag)
+    from hammer_msgs_py.names import Topics
+
+    assert [b.requested_energy_j for b in recorded[Topics.BLOWS]] == [REQUESTED_ENERGY_J]
+    assert recorded[Topics.BLOWS][0].delivered_energy_j == blow["delivered_energy_j"]
+    # From the arm on: the recorder subscribed seconds before.  (Just as a subscription
+    # matches, its first sample has been seen to arrive ahead of a gap of two or three.)
+    armed_at_s = result["armed_at_s"]
+    frames = [f for f in recorded[Topics.ADC] if f.sample_time_s >= armed_at_s]
+    states = [s for s in recorded[Topics.STATE] if s.sample_time_s >= armed_at_s]
+    statuses = [s for s in recorded[Topics.CONTROLLER_STATUS] if s.sample_time_s >= armed_at_s]
+    assert min(len(frames), len(states), len(statuses)) > 500, "seconds of samples from the arm on"
+    sequences = [f.sequence for f in frames]
+    assert sequences == list(range(sequences[0], sequences[0] + len(sequences))), "A/D frames lost"
+    # Every frame gave a state and every state a status: the same sample times, none lost.
+    frame_ticks, state_ticks = same_samples([f.sample_time_s for f in frames],
+                                            [s.sample_time_s for s in states])
+    assert state_ticks == frame_ticks, "states lost or repeated"
+    state_ticks, status_ticks = same_samples([s.sample_time_s for s in states],
+                                             [s.sample_time_s for s in statuses])
+    assert status_ticks == state_ticks, "controller statuses lost or repeated"
+
+
+def test_no_planner_is_refused_without_realtime(capsys):
+    from hammer_control.cell.main import main
+
+    assert main(["cell", "--no-planner"]) == 2
+    assert "--no-planner needs --realtime" in capsys.readouterr().err

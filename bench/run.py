@@ -19,7 +19,7 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 ORDER = ("bench_plant", "bench_control", "bench_sensors", "bench_estop", "bench_graph",
-         "bench_recorder", "bench_realtime", "bench_cell_strike")
+         "bench_recorder", "bench_realtime", "bench_cell_strike", "bench_veth")
 
 
 def main(argv=None) -> int:

@@ -12,7 +12,8 @@ SRC_PATH := src/hammer_msgs_py:src/hammer_plant:src/hammer_sensors:src/hammer_co
 REQ_STAMP := $(VENV)/.requirements-installed
 BUILD_STAMP := install/.colcon-built
 SOURCES := $(shell find src -type f \( -name '*.py' -o -name 'package.xml' -o -name 'setup.cfg' -o -name '*.yaml' \) -not -path '*/__pycache__/*' 2>/dev/null) $(wildcard src/*/resource/*)
-# A private DDS domain and localhost-only discovery for anything make starts.
+# Localhost-only discovery for anything make starts, unless the environment or the command
+# line says otherwise: make run ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET (docs/DEPLOYMENT.md).
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 export MPLBACKEND ?= Agg
 

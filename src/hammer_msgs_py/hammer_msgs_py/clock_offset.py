@@ -126,7 +126,10 @@ class StreamClockOffset:
 
 def offset_ms(value_s: float | None) -> str:
     """A diagnostics value in ms, ``none`` for no value."""
-    return "none" if value_s is None else f"{1e3 * value_s:.2f}"
+    if value_s is None:
+        return "none"
+    value_ms = 1e3 * value_s
+    return f"{0.0 if abs(value_ms) < 0.005 else value_ms:.2f}"  # no "-0.00"
 
 
 def clock_tolerance_spec(compared: str, default_s: float = DEFAULT_CLOCK_TOLERANCE_S):

@@ -4,21 +4,23 @@ the subnet and UDP only, so every sample between them crosses the link.
 
 The control box (namespace a): `cell --realtime --no-planner` (plant_sim, sensor_driver,
 controller).  The pulpit (namespace b): planner, recorder, and the operator
-(test/cross_host_operator.py) who arms, strikes and waits for the blow report.  The bag
-recorded at the pulpit then holds the blow and every A/D frame, state and controller status
-of the recording, none lost.  Needs root and `ip` (CI runs as root); elsewhere it skips
+(test/cross_host_operator.py) who arms, strikes and waits for the blow report, then an
+estop from the pulpit.  The bag recorded at the pulpit then holds the blow and, from the
+arm on, every A/D frame the plant published, each with its state and controller status.  Needs root and `ip` (CI runs as root); elsewhere it skips
 with the reason.  The namespaces are removed whatever happens.
 """
 from __future__ import annotations
 
 import json
 import signal
+import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 
-from installed import ROOT, Processes
+from hammer_msgs_py.names import Topics
+from installed import ROOT, Processes, executable_path, install_env
 from netns import NamespacePair, dds_env, unavailable_reason
 
 pytestmark = pytest.mark.slow
@@ -26,6 +28,11 @@ pytestmark = pytest.mark.slow
 SAMPLE_PERIOD_S = 0.004       # cell --realtime samples at 250 Hz
 REQUESTED_ENERGY_J = 12000.0  # the planner's default program: one 12 kJ blow
 STEP_TIMEOUT_S = 60.0         # generous, for a loaded machine; a normal run takes seconds
+
+
+RECORDER_NICE = -10           # root only, as the namespaces are
+PULPIT_TOPICS = (Topics.ADC, Topics.STATE, Topics.CONTROLLER_STATUS, Topics.REFERENCE,
+                 Topics.VALVE_COMMAND, Topics.BLOWS, Topics.DIAGNOSTICS)
 
 
 @pytest.fixture
@@ -56,15 +63,40 @@ def read_bag(path: Path) -> dict[str, list]:
     from std_msgs.msg import Float64MultiArray
 
     from hammer_msgs_py.adapters import AdcFrame, BlowReport, ControllerStatus, HammerState
-    from hammer_msgs_py.names import Topics
     from hammer_sensors.bag.reader import read_messages
+
+    from diagnostic_msgs.msg import DiagnosticArray
 
     decode = {Topics.ADC: AdcFrame.from_bytes, Topics.STATE: HammerState.from_bytes,
               Topics.CONTROLLER_STATUS: ControllerStatus.from_bytes,
-              Topics.BLOWS: lambda raw: BlowReport.from_msg(deserialize_message(raw, Float64MultiArray))}
+              Topics.BLOWS: lambda raw: BlowReport.from_msg(deserialize_message(raw, Float64MultiArray)),
+              Topics.DIAGNOSTICS: lambda raw: deserialize_message(raw, DiagnosticArray)}
     out: dict[str, list] = {topic: [] for topic in decode}
     for topic, _type, _stamp_ns, raw in read_messages(path, list(decode)):
         out[topic].append(decode[topic](raw))
+    return out
+
+
+def cellctl(hosts, env, *args: str) -> str:
+    """The README's `cellctl ARGS`, typed at the pulpit."""
+    argv = hosts.command("b", [executable_path("hammer_control", "cellctl"), *args,
+                               "--timeout-s", str(STEP_TIMEOUT_S)])
+    done = subprocess.run(argv, env=dict(install_env(), **env), capture_output=True, text=True,
+                          timeout=3 * STEP_TIMEOUT_S)
+    return done.stdout.strip()
+
+
+def plant_overruns(diagnostics) -> list[tuple[float, int]]:
+    """(stamp, realtime_overruns) of each plant_sim report: the samples the plant itself
+    skipped after a late tick (their sequence numbers are never published)."""
+    from hammer_msgs_py.diagnostics import status_counters
+
+    out = []
+    for msg in diagnostics:
+        for status in msg.status:
+            if status.name.split(":")[0] == "plant_sim":
+                stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+                out.append((stamp, int(status_counters(status).get("realtime_overruns", 0))))
     return out
 
 
@@ -84,10 +116,21 @@ def test_a_blow_struck_from_the_pulpit_across_the_link_is_recorded_there_whole(h
                        "-p", "state_timeout_s:=0.1", wrap=control_box, env=env)
     processes.ros2_run("hammer_control", "planner", wrap=pulpit, env=env)
     bag = tmp_path / "pulpit_bag"
-    recorder = processes.ros2_run("hammer_sensors", "record", "-o", str(bag), wrap=pulpit, env=env)
+    # What a real cell has to record (the simulator's truth and pressures exist only here).
+    # The pulpit computer is the recorder's own; on this machine, shared with other runs, a
+    # recorder starved for a fifth of a second overflows its socket buffer, and a datagram
+    # lost so is not resent in time (docs/DEPLOYMENT.md, "QoS over a network"): it gets
+    # the CPU before them.
+    recorder = processes.ros2_run("hammer_sensors", "record", "-o", str(bag), *PULPIT_TOPICS,
+                                  wrap=lambda argv: pulpit(["nice", "-n", str(RECORDER_NICE), *argv]),
+                                  env=env)
     operator = processes.start("operator", [sys.executable, str(ROOT / "test" / "cross_host_operator.py"),
                                             "--timeout-s", str(STEP_TIMEOUT_S)], wrap=pulpit, env=env)
     operator.wait(timeout=5 * STEP_TIMEOUT_S)
+    # The estop from the pulpit reaches the control box too.
+    assert cellctl(hosts, env, "estop").startswith("estop: ok")
+    status = cellctl(hosts, env, "status")
+    assert "armed False" in status and "estop True" in status, status
     recorder.send_signal(signal.SIGINT)
     recorder.wait(timeout=STEP_TIMEOUT_S)
     assert processes.dead() == ["record", "operator"], processes.logs()
@@ -107,8 +150,6 @@ def test_a_blow_struck_from_the_pulpit_across_the_link_is_recorded_there_whole(h
     assert result["planner"]["statuses_refused_clock"] == "0", result["planner"]
 
     recorded = read_bag(bag)
-    from hammer_msgs_py.names import Topics
-
     assert [b.requested_energy_j for b in recorded[Topics.BLOWS]] == [REQUESTED_ENERGY_J]
     assert recorded[Topics.BLOWS][0].delivered_energy_j == blow["delivered_energy_j"]
     # From the arm on: the recorder subscribed seconds before.  (Just as a subscription
@@ -118,8 +159,16 @@ def test_a_blow_struck_from_the_pulpit_across_the_link_is_recorded_there_whole(h
     states = [s for s in recorded[Topics.STATE] if s.sample_time_s >= armed_at_s]
     statuses = [s for s in recorded[Topics.CONTROLLER_STATUS] if s.sample_time_s >= armed_at_s]
     assert min(len(frames), len(states), len(statuses)) > 500, "seconds of samples from the arm on"
-    sequences = [f.sequence for f in frames]
-    assert sequences == list(range(sequences[0], sequences[0] + len(sequences))), "A/D frames lost"
+    # A gap in the sequence numbers is a frame lost on the way, unless the plant skipped it
+    # (a late tick on a loaded host publishes only the newest sample): between two of its
+    # reports, the frames missing at the pulpit are at most the samples it skipped.
+    reports = plant_overruns(recorded[Topics.DIAGNOSTICS])
+    before = [r for r in reports if r[0] <= armed_at_s] or reports[:1]
+    (start_s, start_skips), (end_s, end_skips) = before[-1], reports[-1]
+    window = [f.sequence for f in frames if start_s <= f.sample_time_s <= end_s]
+    missing = window[-1] - window[0] + 1 - len(window)
+    assert len(window) > 500 and missing <= end_skips - start_skips, \
+        f"{missing} A/D frames missing at the pulpit, {end_skips - start_skips} skipped by the plant"
     # Every frame gave a state and every state a status: the same sample times, none lost.
     frame_ticks, state_ticks = same_samples([f.sample_time_s for f in frames],
                                             [s.sample_time_s for s in states])

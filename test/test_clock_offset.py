@@ -86,21 +86,29 @@ def test_a_stamp_ahead_beyond_the_tolerance_is_a_disagreement_at_once():
     assert check.disagreement_s is None
 
 
-def test_the_watch_refuses_a_status_from_the_future_and_keeps_the_one_before():
+def test_the_watch_does_not_take_a_status_from_the_future_and_counts_a_lasting_lead():
     watch = ControllerWatch(timeout_s=0.1, clock_tolerance_s=TOLERANCE_S)
     watch.on_state(10.0, planner_time_s=0.0)
-    assert watch.observe(10.0, armed=True, estop_latched=False) is None
+    assert watch.observe(10.0, armed=True, estop_latched=False, planner_time_s=0.0) is None
     assert watch.not_ready_reason() is None
-    # An "armed" status stamped 2 s ahead would outrank every later one: refused.
-    assert watch.observe(12.0, armed=True, estop_latched=False) == pytest.approx(2.0)
-    assert watch.status_time_s == 10.0 and watch.status_lead.beyond == 1
-    # The controller disarms: its next status (on time) is taken.
-    watch.on_state(10.004, planner_time_s=0.004)
-    assert watch.observe(10.004, armed=False, estop_latched=False) is None
+    # A status 2 s ahead would outrank every later one: not taken; for a moment (less than
+    # the timeout of planner time) it may be the planner's own queue order: not counted.
+    assert watch.observe(12.0, armed=True, estop_latched=False, planner_time_s=0.01) is None
+    assert watch.status_time_s == 10.0 and watch.status_lead.beyond == 0
+    # The controller disarms: its next status, on time, is taken.
+    watch.on_state(10.004, planner_time_s=0.02)
+    assert watch.observe(10.004, armed=False, estop_latched=False, planner_time_s=0.02) is None
     assert "not armed" in watch.not_ready_reason()
-    # Within the tolerance a lead is the planner's own queue order, not a clock.
-    assert watch.observe(10.05, armed=True, estop_latched=False) is None
+    # Within the tolerance a lead is the planner's queue order, not a clock: taken.
+    assert watch.observe(10.05, armed=True, estop_latched=False, planner_time_s=0.03) is None
     assert watch.not_ready_reason() is None
+    # A lead that lasts the timeout is the controller's clock: counted, and no program.
+    for k in range(30):
+        lead = watch.observe(12.0 + 0.004 * k, armed=True, estop_latched=False,
+                             planner_time_s=0.04 + 0.004 * k)
+    assert lead == pytest.approx(12.0 + 0.004 * 29 - 10.004)
+    assert watch.status_lead.beyond > 0 and watch.status_lead.last_beyond_s > TOLERANCE_S
+    assert "ahead of the state" in watch.not_ready_reason() and "clocks disagree" in watch.not_ready_reason()
 
 
 # ------------------------------------------------------------------ controller, sim time
@@ -218,7 +226,9 @@ class WallStates:
         return call_service(self.ex, self.arm_client, SetBool.Request(data=True))
 
 
-@pytest.mark.parametrize("offset_s,words", [(2.0, "2.000 s ahead"), (-2.0, "2.000 s behind")])
+# Delay takes a few ms off the offset seen: only the direction is in the words.
+@pytest.mark.parametrize("offset_s,words", [(2.0, "s ahead of this node's clock"),
+                                            (-2.0, "s behind this node's clock")])
 def test_on_wall_time_states_from_a_disagreeing_clock_refuse_arming_and_say_so(
         ros_context, executor, offset_s, words):
     rig = WallStates(ros_context, executor, offset_s)
@@ -252,19 +262,26 @@ def test_the_planner_refuses_statuses_from_the_future_and_strikes_only_on_agreei
     probe = Probe(ros_context)
     executor.add_node(planner)
     executor.add_node(probe)
-    # The controller's statuses carry its own clock, 2 s ahead of the states.
+    # The controller's statuses carry its own clock, 2 s ahead of the states, for longer
+    # than controller_status_timeout_s (0.1 s) of the planner's time.
     assert spin_until(executor, lambda: probe.state_pub.get_subscription_count() > 0
                       and probe.status_pub.get_subscription_count() > 0, 10.0)
     t = 5.0
-    for k in range(3):
+    k = 0
+    deadline = time.monotonic() + 20.0
+    while planner.report.counters["statuses_refused_clock"] == 0 and time.monotonic() < deadline:
         probe.state_pub.publish(HammerState(t, 0.9, 0.0, 0.0, 0.0).to_msg())
         assert spin_until(executor, lambda: planner.report.counters["states"] == k + 1, 5.0)
         probe.status_pub.publish(controller_status(t + 2.0, 0.9, armed=True).to_msg())
         assert spin_until(executor, lambda: planner.report.counters["statuses"] == k + 1, 5.0)
+        spin_until(executor, lambda: False, 0.01)
         t += DT
-    assert spin_until(executor, lambda: planner.report.counters["statuses_refused_clock"] == 3, 5.0)
+        k += 1
+    assert planner.report.counters["statuses_refused_clock"] >= 1
+    assert planner.controller.status_time_s is None          # none of them was taken
     response = call_service(executor, probe.strike, Trigger.Request())
-    assert not response.success and "no controller status" in response.message, response.message
+    assert not response.success and "2.000 s ahead of the state" in response.message, response.message
+    assert "clocks disagree" in response.message
     assert planner._reports()[0].values["status_lead_offset_beyond_ms"] == "2000.00"
     # Statuses stamped with the state they answer are taken: the strike starts.
     for _ in range(3):
@@ -286,7 +303,8 @@ def test_planner_clock_tolerance_parameter_validated(ros_context, executor):
 
 
 # ------------------------------------------------------------------------- sensor driver
-@pytest.mark.parametrize("offset_s,words", [(3.0, "3.000 s ahead"), (-3.0, "3.000 s behind")])
+@pytest.mark.parametrize("offset_s,words", [(3.0, "s ahead of this node's clock"),
+                                            (-3.0, "s behind this node's clock")])
 def test_the_driver_reports_frames_from_a_disagreeing_clock_and_still_publishes(
         ros_context, executor, offset_s, words):
     from hammer_sensors.driver_node import SensorDriverNode
@@ -314,3 +332,17 @@ def test_the_driver_reports_frames_from_a_disagreeing_clock_and_still_publishes(
     assert report.counters["frame_clock_disagreements"] >= 1
     assert float(report.values["frame_stamp_offset_beyond_ms"]) == pytest.approx(1e3 * offset_s, abs=100.0)
     assert len(states) > 0   # the states still flow, stamped with the frames' time
+
+
+def test_on_wall_time_the_watchdog_times_arrivals_whatever_the_stamps_say(ros_context, executor):
+    """States stamped 2 s old (a clock behind, allowed by a wide tolerance) keep an armed
+    controller armed while they arrive, and their end trips it: the stamps never move it."""
+    rig = WallStates(ros_context, executor, -2.0)
+    assert rig.ctrl.set_parameters([Parameter("clock_tolerance_s", value=10.0)])[0].successful
+    assert rig.run_until(lambda: rig.ctrl.state_clock.estimate_s is not None)
+    assert rig.arm().success
+    spin_until(rig.ex, lambda: False, 1.5)            # more than the 1 s timeout, all armed
+    assert rig.ctrl.safety.armed, rig.ctrl.safety.reason
+    for timer in rig.node.timers:                     # the states stop
+        timer.cancel()
+    assert rig.run_until(lambda: rig.ctrl.safety.mode == "stale"), rig.ctrl.safety.reason

@@ -189,7 +189,7 @@ class ControllerNode(Node):
         return None
 
     def _state_clock_problem(self, offset_s):
-        return (f"state stamps {describe_offset(offset_s)} of this node's clock (tolerance "
+        return (f"state stamps {describe_offset(offset_s)} this node's clock (tolerance "
                 f"{self.state_clock.tolerance_s:g} s): the hosts' clocks disagree")
 
     # ------------------------------------------------------------------ the sample
@@ -333,14 +333,14 @@ class ControllerNode(Node):
             verdict = self.reference_start.observe(offset_s)
             if verdict > 0:
                 self._refuse("references_refused_clock",
-                             f"reference refused: starts {describe_offset(offset_s)} of the "
+                             f"reference refused: starts {describe_offset(offset_s)} the "
                              f"newest state (tolerance {self.reference_start.tolerance_s:g} s): "
                              "its publisher's clock disagrees with the sensor driver's")
                 return
             if verdict < 0:
                 self.report.count("references_started_late")
                 self.get_logger().warning(
-                    f"reference starts {describe_offset(offset_s)} of the newest state (tolerance "
+                    f"reference starts {describe_offset(offset_s)} the newest state (tolerance "
                     f"{self.reference_start.tolerance_s:g} s): started now", throttle_duration_sec=1.0)
         try:
             self.reference.set_trajectory(traj.start_time_s, points, now_s=now,

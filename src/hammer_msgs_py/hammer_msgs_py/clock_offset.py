@@ -39,8 +39,8 @@ def check_tolerance(tolerance_s: float) -> float:
 
 
 def describe_offset(offset_s: float) -> str:
-    """``"2.000 s ahead"`` or ``"0.300 s behind"``."""
-    return f"{abs(offset_s):.3f} s {'ahead' if offset_s > 0.0 else 'behind'}"
+    """``"2.000 s ahead of"`` or ``"0.300 s behind"``, to put before what it is compared with."""
+    return f"{abs(offset_s):.3f} s {'ahead of' if offset_s > 0.0 else 'behind'}"
 
 
 @dataclass

@@ -178,7 +178,7 @@ class SensorDriverNode(Node):
         level, message = self.core.summary(self._now_s())
         disagreement = self.frame_clock.disagreement_s
         if disagreement is not None:
-            problem = (f"A/D frame stamps {describe_offset(disagreement)} of this node's clock "
+            problem = (f"A/D frame stamps {describe_offset(disagreement)} this node's clock "
                        f"(tolerance {self.frame_clock.tolerance_s:g} s): the clocks disagree")
             level, message = max(level, WARN), problem if level == OK else f"{message}; {problem}"
         r.set(level, message)

@@ -10,10 +10,12 @@ once it has lasted ``timeout_s`` of the planner's own (monotonic) time: after th
 itself was busy, states may be taken from their queue before the statuses that arrived
 beside them, and that momentary lag is the planner's, not the controller's.
 
-A status stamped ahead of the newest state by more than ``clock_tolerance_s`` is refused
-(counted, its offset kept): no delay makes a status lead the state it answers, so its clock
-disagrees, and taken as the newest it would keep an old "armed" standing against every
-later status.  The watch keeps the status before it, whose lag then ends a program.
+A status stamped ahead of the newest state by more than ``clock_tolerance_s`` is not
+taken: taken as the newest, one from a clock ahead would keep an old "armed" standing
+against every later status.  Such a lead is the planner's own for a moment (its state queue
+behind its status queue after it was busy: 108 ms seen under load); once it has lasted
+``timeout_s`` of planner time it is the controller's clock, counted, with its offset, and
+no program runs ("clocks disagree").
 """
 from __future__ import annotations
 
@@ -33,7 +35,10 @@ class ControllerWatch:
     lag_s: float = 0.0  # newest state's sample time minus the newest status's
     _lagging_since_s: float | None = None  # planner time the lag first exceeded the timeout
     _lagging_for_s: float = 0.0
-    status_lead: StampCheck = field(init=False)  # status stamps ahead of the newest state
+    lead_s: float = 0.0  # the newest status's lead on the newest state while beyond the tolerance
+    _leading_since_s: float | None = None  # planner time the lead first exceeded the tolerance
+    _leading_for_s: float = 0.0
+    status_lead: StampCheck = field(init=False)  # statuses refused for a lasting lead
 
     def __post_init__(self) -> None:
         self.status_lead = StampCheck(self.clock_tolerance_s)
@@ -41,16 +46,26 @@ class ControllerWatch:
     def set_clock_tolerance(self, tolerance_s: float) -> None:
         self.clock_tolerance_s = self.status_lead.tolerance_s = float(tolerance_s)
 
-    def observe(self, sample_time_s: float, armed: bool, estop_latched: bool) -> float | None:
-        """One controller status sample; an older one than the newest seen is ignored.
-        Returns the offset of a status refused for leading the newest state beyond the clock
-        tolerance (None: taken or ignored as older)."""
+    def observe(self, sample_time_s: float, armed: bool, estop_latched: bool,
+                planner_time_s: float = 0.0) -> float | None:
+        """One controller status sample, and the planner's monotonic time on taking it; an
+        older one than the newest seen is ignored, one leading the newest state beyond the
+        clock tolerance is not taken.  Returns that lead once it has lasted ``timeout_s``
+        (the controller's clock disagrees: counted), else None."""
         if self.state_time_s is not None:
             lead_s = sample_time_s - self.state_time_s
             # Only a lead is judged here: a status behind the state is the lag below.
             if lead_s > self.clock_tolerance_s:
-                self.status_lead.observe(lead_s)
-                return lead_s
+                if self._leading_since_s is None:
+                    self._leading_since_s = planner_time_s
+                self.lead_s = lead_s
+                self._leading_for_s = planner_time_s - self._leading_since_s
+                if self._leading_for_s >= self.timeout_s:
+                    self.status_lead.observe(lead_s)
+                    return lead_s
+                return None
+        self._leading_since_s = None
+        self._leading_for_s = 0.0
         if self.status_time_s is not None and sample_time_s < self.status_time_s:
             return None
         self.status_time_s = sample_time_s
@@ -74,6 +89,9 @@ class ControllerWatch:
 
     def not_ready_reason(self) -> str | None:
         """Why a program may not run now (None: it may)."""
+        if self._leading_since_s is not None and self._leading_for_s >= self.timeout_s:
+            return (f"controller status {self.lead_s:.3f} s ahead of the state (tolerance "
+                    f"{self.clock_tolerance_s:g} s): the clocks disagree")
         if self.status_time_s is None:
             return "no controller status received (is the controller running?)"
         if self._lagging_since_s is not None and self._lagging_for_s >= self.timeout_s:

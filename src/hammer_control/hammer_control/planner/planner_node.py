@@ -158,10 +158,11 @@ class PlannerNode(Node):
             self._refuse("statuses_refused", f"controller status refused: {err}")
             return
         self.report.count("statuses")
-        lead_s = self.controller.observe(status.sample_time_s, status.armed, status.estop_latched)
+        lead_s = self.controller.observe(status.sample_time_s, status.armed, status.estop_latched,
+                                         time.monotonic())
         if lead_s is not None:
             self._refuse("statuses_refused_clock",
-                         f"controller status refused: stamped {describe_offset(lead_s)} of the newest "
+                         f"controller status refused: stamped {describe_offset(lead_s)} the newest "
                          f"state (tolerance {self.controller.clock_tolerance_s:g} s): its clock "
                          "disagrees with the sensor driver's")
 

@@ -30,7 +30,7 @@ REQUESTED_ENERGY_J = 12000.0  # the planner's default program: one 12 kJ blow
 STEP_TIMEOUT_S = 60.0         # generous, for a loaded machine; a normal run takes seconds
 
 
-RECORDER_NICE = -10           # root only, as the namespaces are
+RECORDER_FIFO_PRIORITY = 40   # root only, as the namespaces are
 PULPIT_TOPICS = (Topics.ADC, Topics.STATE, Topics.CONTROLLER_STATUS, Topics.REFERENCE,
                  Topics.VALVE_COMMAND, Topics.BLOWS, Topics.DIAGNOSTICS)
 
@@ -117,13 +117,13 @@ def test_a_blow_struck_from_the_pulpit_across_the_link_is_recorded_there_whole(h
     processes.ros2_run("hammer_control", "planner", wrap=pulpit, env=env)
     bag = tmp_path / "pulpit_bag"
     # What a real cell has to record (the simulator's truth and pressures exist only here).
-    # The pulpit computer is the recorder's own; on this machine, shared with other runs, a
-    # recorder starved for a fifth of a second overflows its socket buffer, and a datagram
-    # lost so is not resent in time (docs/DEPLOYMENT.md, "QoS over a network"): it gets
-    # the CPU before them.
+    # The pulpit computer is the recorder's own; on this machine, shared with other runs
+    # (some of them SCHED_FIFO loops), a recorder kept off the CPU for a fifth of a second
+    # loses what its writers no longer hold (docs/DEPLOYMENT.md, "QoS over a network"):
+    # SCHED_FIFO, below the control path's 50, for all its threads (set before they start).
     recorder = processes.ros2_run("hammer_sensors", "record", "-o", str(bag), *PULPIT_TOPICS,
-                                  wrap=lambda argv: pulpit(["nice", "-n", str(RECORDER_NICE), *argv]),
-                                  env=env)
+                                  wrap=lambda argv: pulpit(["chrt", "-f", str(RECORDER_FIFO_PRIORITY),
+                                                            *argv]), env=env)
     operator = processes.start("operator", [sys.executable, str(ROOT / "test" / "cross_host_operator.py"),
                                             "--timeout-s", str(STEP_TIMEOUT_S)], wrap=pulpit, env=env)
     operator.wait(timeout=5 * STEP_TIMEOUT_S)

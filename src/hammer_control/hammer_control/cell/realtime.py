@@ -7,7 +7,8 @@ their own, started and stopped here.  The planner's work on a strike (inverting 
 model, planning the cycle: tens of milliseconds of Python) would otherwise run in a
 callback beside the plant's sample timer, and a late sample trips the controller's watchdog
 (docs/ARCHITECTURE.md); the page's server and its JSON are kept off the control path for
-the same reason.
+the same reason.  ``--no-planner``: no planner here, as on a control box whose planner
+runs on the operator's computer (docs/DEPLOYMENT.md).
 """
 from __future__ import annotations
 
@@ -72,9 +73,11 @@ def page_url() -> str:
 
 
 def run_realtime(argv, *, sample_rate_hz: float = 250.0, mode: str = "fuzzy_pid",
-                 bag_path=None, with_hmi: bool = True) -> int:
+                 bag_path=None, with_hmi: bool = True, with_planner: bool = True) -> int:
     # Both before this process takes its CPUs and priority.
-    children = {"planner": start_child(PLANNER_MODULE, argv)}
+    children = {}
+    if with_planner:
+        children["planner"] = start_child(PLANNER_MODULE, argv)
     if with_hmi:
         children["hmi"] = start_child(HMI_MODULE, argv)
     nodes = []
@@ -104,10 +107,11 @@ def run_realtime(argv, *, sample_rate_hz: float = 250.0, mode: str = "fuzzy_pid"
                                "normal scheduling (run as root or with CAP_SYS_NICE)")
             page = (f"The operator's page (hmi): {page_url()} unless its -p port:=N says otherwise.\n"
                     if with_hmi else "")
-            print(HOW_TO_DRIVE.format(
-                mode=mode, page=page,
-                children="; ".join(f"{name} in process {proc.pid}" for name, proc in children.items())),
-                flush=True)
+            where = [f"{name} in process {proc.pid}" for name, proc in children.items()]
+            if not with_planner:
+                where.append("no planner here (--no-planner: start it on the operator's computer)")
+            print(HOW_TO_DRIVE.format(mode=mode, page=page, children="; ".join(where) or "nothing else"),
+                  flush=True)
             ended = set()
             while rclpy.ok() and not stop.requested:
                 executor.spin_once(timeout_sec=0.1)

@@ -131,7 +131,7 @@ def test_the_fuzzed_nodes_are_invisible_to_the_rest_of_the_domain(ros_context, e
     from std_msgs.msg import Float64
 
     from conftest import spin_until
-    from hammer_control.cell.fuzz.nodes import isolated_context
+    from hammer_msgs_py.runtime import private_context
     from hammer_msgs_py.names import Topics
     from hammer_msgs_py.qos import SAMPLE_QOS
 
@@ -139,7 +139,7 @@ def test_the_fuzzed_nodes_are_invisible_to_the_rest_of_the_domain(ros_context, e
     visible = rclpy.node.Node("visible_publisher", context=ros_context)
     executor.add_node(watcher)
     executor.add_node(visible)
-    with isolated_context() as fuzz_context:
+    with private_context() as fuzz_context:
         hidden = rclpy.node.Node("hidden_publisher", context=fuzz_context)
         hidden.create_publisher(Float64, Topics.VALVE_COMMAND, SAMPLE_QOS)
         hidden_peer = rclpy.node.Node("hidden_peer", context=fuzz_context)

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import sys
 import time
@@ -228,6 +229,35 @@ def init_context(args=None, **kwargs) -> None:
         rclpy.init(args=args, **kwargs)
     except rclpy_implementation.RCLError as err:
         raise _refused_ros_args(args, err) from None
+
+
+DISCOVERY_RANGE_ENV = "ROS_AUTOMATIC_DISCOVERY_RANGE"
+
+
+@contextlib.contextmanager
+def private_context(args=None, domain_id: int | None = None):
+    """An rclpy Context whose participant discovers nothing outside this process, started
+    with ``args`` as a node's command line (ContractError for ROS arguments rcl refuses).
+    For graphs that live in one process (the lockstep cell, the fuzzer): no other cell on
+    the machine, on whatever domain, can join them or be disturbed by them.  rcl reads the
+    discovery range at init, so the environment is changed for that call only."""
+    import rclpy
+
+    previous = os.environ.get(DISCOVERY_RANGE_ENV)
+    os.environ[DISCOVERY_RANGE_ENV] = "OFF"
+    context = rclpy.Context()
+    try:
+        try:
+            init_context(args, context=context, domain_id=domain_id if domain_id is not None
+                         else int(os.environ.get("ROS_DOMAIN_ID", "0") or 0))
+        finally:
+            if previous is None:
+                os.environ.pop(DISCOVERY_RANGE_ENV, None)
+            else:
+                os.environ[DISCOVERY_RANGE_ENV] = previous
+        yield context
+    finally:
+        rclpy.try_shutdown(context=context)
 
 
 def _refused_ros_args(argv, err):

@@ -25,7 +25,8 @@ from trajectory_msgs.msg import JointTrajectory
 from hammer_msgs_py import ContractError, Nodes, Services, Topics
 from hammer_msgs_py.adapters import ControllerStatus, HammerState, ReferenceTrajectory
 from hammer_msgs_py.qos import REFERENCE_QOS, SAMPLE_QOS
-from hammer_msgs_py.runtime import close_nodes, make_executor, paused_garbage_collector, spin_until
+from hammer_msgs_py.runtime import (close_nodes, make_executor, paused_garbage_collector,
+                                    private_context, spin_until)
 
 from .experiments import ControllerSetup, Experiment
 from .indices import TrackingIndices, tracking_indices
@@ -194,8 +195,17 @@ def run_experiment(experiment: Experiment, controller: ControllerSetup, *,
                    clock_period_s: float = CELL_CLOCK_PERIOD_S, composed: bool = False) -> RunLog:
     """Run one experiment with one controller in lockstep; returns the aligned log
     (``composed``: the control stack, else driver and controller as separate nodes)."""
-    context = rclpy.Context()
-    rclpy.init(context=context)
+    # A private graph: other cells on this machine (another `make run`, a realtime cell on
+    # the same domain) neither see these nodes nor feed them samples.
+    with private_context() as context:
+        return _run_in(context, experiment, controller, sample_rate_hz=sample_rate_hz,
+                       bag_path=bag_path, timeout_s=timeout_s, executor_kind=executor_kind,
+                       clock_period_s=clock_period_s, composed=composed)
+
+
+def _run_in(context, experiment: Experiment, controller: ControllerSetup, *, sample_rate_hz: float,
+            bag_path: Path | None, timeout_s: float, executor_kind: str, clock_period_s: float,
+            composed: bool) -> RunLog:
     executor = make_executor(context, executor_kind)
     nodes: list = []
     wall_start = time.perf_counter()
@@ -250,4 +260,3 @@ def run_experiment(experiment: Experiment, controller: ControllerSetup, *,
     finally:
         close_nodes(executor, nodes)
         executor.shutdown()
-        rclpy.try_shutdown(context=context)

@@ -25,10 +25,12 @@ def run_fuzz(seed: int, inputs: int, *, graph_inputs: int | None = None,
     in code being rewritten elsewhere), ``targets`` (name -> tried/refused/accepted/crashes/
     known_crashes, and ``refuses``: false where refusing nothing is the documented
     behaviour), ``crashes`` (the first few, with input and traceback) and ``seconds``."""
+    from hammer_msgs_py.runtime import private_context
+
     from .adapters import adapter_targets
     from .files import FileHarness
     from .graph import graph_sample
-    from .nodes import NodeHarness, isolated_context
+    from .nodes import NodeHarness
 
     started = time.perf_counter()
     tally = Tally()
@@ -37,7 +39,7 @@ def run_fuzz(seed: int, inputs: int, *, graph_inputs: int | None = None,
         graph_ran = graph_sample(seed, graph_inputs, tally, inputs, progress)
     with tempfile.TemporaryDirectory(prefix="hammer_fuzz_") as tmp:
         work = Path(tmp)
-        with isolated_context() as context:
+        with private_context() as context:
             files = FileHarness(work)
             nodes = NodeHarness(context, work, files.bag)
             try:

@@ -138,7 +138,9 @@ class FileHarness:
         return Target(name, make)
 
     def _params_trial(self, rng: random.Random) -> Trial:
-        from .nodes import isolated_context, node_factories
+        from hammer_msgs_py.runtime import private_context
+
+        from .nodes import node_factories
 
         node_name = rng.choice(PARAMS_FILE_NODES)
         data = corrupt_yaml(rng, self.params[node_name])
@@ -148,7 +150,7 @@ class FileHarness:
             path.write_bytes(data)
             make = dict(node_factories(self.work_dir, self.bag))[node_name]
             try:
-                with isolated_context([node_name, "--ros-args", "--params-file", str(path)]) as context:
+                with private_context([node_name, "--ros-args", "--params-file", str(path)]) as context:
                     make(context).destroy_node()
             except ContractError:
                 return REFUSED

@@ -16,10 +16,11 @@ import time
 from hammer_msgs_py import contract
 from hammer_msgs_py.names import Nodes, Topics
 from hammer_msgs_py.qos import PROFILES
+from hammer_msgs_py.runtime import private_context
 
 from .core import REFUSED, Defect, Target, Trial, target_rng
 from .messages import contract_refuses, mutate_message, valid_example
-from .nodes import IGNORED_TOPICS, isolated_context
+from .nodes import IGNORED_TOPICS
 from .values import mutate_bytes
 
 DIAGNOSTICS_PERIOD_S = 0.1
@@ -136,7 +137,7 @@ def graph_sample(seed: int, count: int | None, tally, budget: int, progress=None
     (never more than ``budget``). Returns how many ran."""
     from hammer_msgs_py.runtime import close_nodes, make_executor
 
-    with isolated_context() as context:
+    with private_context() as context:
         executor = make_executor(context)
         nodes = graph_nodes(context)
         probe = GraphProbe(context, nodes)

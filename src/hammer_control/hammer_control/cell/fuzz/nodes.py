@@ -10,10 +10,8 @@ clock. The context has discovery off: nothing leaves this process.
 """
 from __future__ import annotations
 
-import os
 import random
 import tempfile
-from contextlib import contextmanager
 from pathlib import Path
 
 from hammer_msgs_py import contract
@@ -29,35 +27,8 @@ from .values import mutate_bytes, weird_string
 SAMPLE_PERIOD_S = 0.004
 IGNORED_TOPICS = ("/parameter_events", Topics.CLOCK)  # rclpy's own subscriptions
 TIMER_TICK_PROBABILITY = 0.05
-DISCOVERY_ENV = "ROS_AUTOMATIC_DISCOVERY_RANGE"
 RECORDING_NODES = (Nodes.RECORDER,)
 CORRUPTED_FILES = "input_*.yaml"  # the file targets' corrupted files (files.py)
-
-
-@contextmanager
-def isolated_context(args=None, domain_id: int | None = None):
-    """An rclpy Context whose participant discovers nothing (in-process only), started with
-    ``args`` as a node's command line (ContractError for ROS arguments rcl refuses). rcl
-    reads the discovery range at init, so the environment is changed for that call only."""
-    import rclpy
-
-    from hammer_msgs_py.runtime import init_context
-
-    previous = os.environ.get(DISCOVERY_ENV)
-    os.environ[DISCOVERY_ENV] = "OFF"
-    context = rclpy.Context()
-    try:
-        try:
-            init_context(args, context=context, domain_id=domain_id if domain_id is not None
-                         else int(os.environ.get("ROS_DOMAIN_ID", "0") or 0))
-        finally:
-            if previous is None:
-                os.environ.pop(DISCOVERY_ENV, None)
-            else:
-                os.environ[DISCOVERY_ENV] = previous
-        yield context
-    finally:
-        rclpy.try_shutdown(context=context)
 
 
 def sim_time():

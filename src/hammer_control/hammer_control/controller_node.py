@@ -7,7 +7,9 @@ sample period on the node clock (sim time in simulation) runs the state watchdog
 The control law lives in controllers.py, the reference in reference.py, the safety
 logic in safety.py, the safe states' valve command in safe_valve.py; this module only
 wires them to ROS. A reference's header.frame_id picks its valve window
-(ReferenceWindow: tracking or forging).
+(ReferenceWindow: tracking or forging). One writer per actuator: while another node
+also publishes valve commands, the controller is disarmed and refuses to arm, with the
+intruder's name in /diagnostics (hammer_msgs_py.writers).
 """
 from __future__ import annotations
 
@@ -15,6 +17,7 @@ import sys
 import time
 from dataclasses import fields
 
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray
@@ -31,6 +34,7 @@ from hammer_msgs_py.parameters import declare
 from hammer_msgs_py.params_controller import CONTROLLER_PARAMS
 from hammer_msgs_py.qos import REFERENCE_QOS, SAMPLE_QOS
 from hammer_msgs_py.runtime import attach_diagnostics, run_node, sample_now_s
+from hammer_msgs_py.writers import WRITER_CHECK_PERIOD_S, Writer, WriterWatch, poll_writers
 
 from .controllers import CascadeController, ControllerConfig
 from .reference import ReferenceGenerator, TrajectoryError, TrajectoryPoint
@@ -42,7 +46,8 @@ _SAFE_VALVE_PARAMS = ("valve_limit_ma", "strike_edge_closed_below_m", "pilot_rev
 _COUNTERS = ("states", "states_refused", "commands", "references_accepted",
              "references_accepted_forging", "references_refused",
              "references_refused_not_armed", "parameters_refused", "watchdog_trips", "estops",
-             "arm_refused", "control_errors", "safe_reverse_commands", "watchdog_deferrals")
+             "arm_refused", "control_errors", "safe_reverse_commands", "watchdog_deferrals",
+             "writer_conflicts")
 
 
 def _clamp(value, bounds):
@@ -88,6 +93,9 @@ class ControllerNode(Node):
         self.create_service(Trigger, Services.ESTOP, self._on_estop)
         self.create_service(Trigger, Services.RESET, self._on_reset)
         self.create_timer(config.dt_s, self._on_watchdog_timer)
+        self.writers = WriterWatch(Topics.VALVE_COMMAND, Writer(self.get_name(), self.get_namespace()))
+        self.create_timer(WRITER_CHECK_PERIOD_S, self._check_writers,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.publish_diagnostics = attach_diagnostics(self, self._reports,
                                                       values["diagnostics_period_s"])
 
@@ -127,6 +135,8 @@ class ControllerNode(Node):
         mode = self.safety.mode
         level = OK if mode == ARMED else ERROR if mode in (ESTOP, STALE) else WARN
         message = self.safety.reason
+        if self.writers.conflict:
+            level, message = ERROR, self.writers.reason()
         if self.last_refusal and level == OK:
             level, message = WARN, f"{message}; last refusal: {self.last_refusal}"
         r.set(level, message)
@@ -140,6 +150,8 @@ class ControllerNode(Node):
             r.values["window"] = "none"
             r.values["servo_limit_m"] = "none"
         r.values["last_refusal"] = self.last_refusal
+        r.values["valve_writers"] = ", ".join(w.full_name for w in self.writers.writers) or "none"
+        r.values["second_writers"] = ", ".join(w.full_name for w in self.writers.intruders) or "none"
         # Wall time between two state messages arriving, while armed, since the last arm:
         # how far the control loop was from its sample period (a realtime figure).
         r.values["max_state_gap_ms"] = f"{1e3 * self.max_state_gap_s:.2f}"
@@ -282,6 +294,22 @@ class ControllerNode(Node):
             if current is not None:
                 self._publish_blind(current)
 
+    def _check_writers(self):
+        change = self.writers.update(poll_writers(self, Topics.VALVE_COMMAND))
+        if change is None:
+            return
+        if change:
+            self.report.counters["writer_conflicts"] = self.writers.conflicts
+            if self.safety.armed:
+                self.safety.arm(False, self._now_s())
+                self.reference.clear()
+            self.safety.reason = f"disarmed: {self.writers.reason()}"
+            self.get_logger().error(self.safety.reason)
+        else:
+            self.get_logger().warning(f"{self.writers.reason()}: re-arm to resume")
+            self.safety.reason = "second writer gone: re-arm to resume"
+        self.publish_diagnostics()
+
     def _publish_blind(self, current_ma):
         self._publish(self._counted_safe(current_ma), None)
 
@@ -321,6 +349,9 @@ class ControllerNode(Node):
     def _on_arm(self, request, response):
         if request.data and self.safety.armed:
             ok, message = True, "already armed"     # idempotent: no reset of the law
+        elif request.data and self.writers.conflict:
+            ok, message = False, self.writers.reason()
+            self._refuse("arm_refused", f"arm refused: {message}")
         elif request.data:
             ok, message = self.safety.arm(True, self._now_s())
             if ok:
@@ -356,7 +387,7 @@ def main(argv=None):
     return run_node(lambda args: ControllerNode(), prog="controller",
                     description="Ram position controller (TC, PID, fuzzy-PID) of the forging "
                                 "hammer: /hammer/state + /hammer/reference -> valve command.",
-                    argv=argv, control_path=lambda node: True)
+                    argv=argv, control_path=lambda node: True, unique_name=Nodes.CONTROLLER)
 
 
 if __name__ == "__main__":

@@ -19,6 +19,10 @@ PLANT_SIM_PARAMS = register(Nodes.PLANT_SIM, (
     ParamSpec("lockstep_timeout_s", 0.5,
               "wall time to wait for the command of a sample before stepping with the held one",
               "s", min=0.001, max=60.0),
+    ParamSpec("amplifier_command_timeout_s", 0.2,
+              "servo amplifier: simulated time without a valid command after which the valve "
+              "gets the safe current until commands come again (a real amplifier's command "
+              "timeout; docs/PLANT.md)", "s", min=0.004, max=10.0),
     ParamSpec("initial_ram_height_m", 1.0, "ram height at start (striking face above the anvil)",
               "m", min=0.0, max=1.0, read_only=True),
     ParamSpec("initial_servo_position_m", -0.03,

@@ -294,18 +294,72 @@ def parse_args(prog: str, description: str, argv: Sequence[str] | None,
     return parser.parse_args(split_ros_args(argv)), argv
 
 
+# Start-up check for a node name already on the graph: how long to look, at most, and how
+# long the graph must stay unchanged once another node is seen. Discovery over localhost
+# usually takes under 0.1 s but was seen to take 1.6 s when a first announcement was lost;
+# a name taken later than this is still caught at run time as a second writer
+# (hammer_msgs_py.writers).
+NAME_CHECK_WAIT_S = 2.0
+NAME_CHECK_SETTLE_S = 0.3
+
+
+def taken_node_names(names: Sequence[str], context=None, wait_s: float = NAME_CHECK_WAIT_S,
+                     settle_s: float = NAME_CHECK_SETTLE_S) -> list[str]:
+    """Which of ``names`` (in the namespace this process's arguments give) another node of
+    the graph already has, looked up before this process creates them.
+
+    A probe node named ``names[0]`` is created, so the process's remapping (``-r
+    __node:=NAME``, ``-r __ns:=NS``) applies to it as to the node it stands for; its own name
+    then counts once. It looks until the graph has been unchanged for ``settle_s`` after
+    another node was seen, or ``wait_s`` at most, and is destroyed before returning.
+    """
+    import rclpy
+
+    probe = rclpy.create_node(names[0], context=context, start_parameter_services=False)
+    try:
+        namespace = probe.get_namespace()
+        wanted = [(probe.get_name(), namespace)] + [(n, namespace) for n in names[1:]]
+        start = time.monotonic()
+        seen, changed_at = None, start
+        while True:
+            graph = probe.get_node_names_and_namespaces()
+            taken = [f"{ns.rstrip('/')}/{n}" for i, (n, ns) in enumerate(wanted)
+                     if graph.count((n, ns)) > (1 if i == 0 else 0)]
+            if taken:
+                return taken
+            now = time.monotonic()
+            if graph != seen:
+                seen, changed_at = graph, now
+            others = len(graph) > 1
+            if now - start >= wait_s or (others and now - changed_at >= settle_s):
+                return []
+            time.sleep(0.02)
+    finally:
+        probe.destroy_node()
+
+
+def name_taken_message(prog: str, taken: Sequence[str]) -> str:
+    domain = os.environ.get("ROS_DOMAIN_ID", "0")
+    return (f"{prog}: refused: a node named {', '.join(taken)} is already running on ROS domain "
+            f"{domain}; one writer per actuator: stop that one first (under another name, with "
+            "-r __node:=NAME, a second writer is still detected and the cell held in its safe state)")
+
+
 def run_node(make_node: Callable[[argparse.Namespace], object], *, prog: str, description: str,
              argv: Sequence[str] | None = None,
              add_arguments: Callable[[argparse.ArgumentParser], None] | None = None,
              executor_kind: str | None = None,
-             control_path: Callable[[object], bool] | None = None) -> int:
+             control_path: Callable[[object], bool] | None = None,
+             unique_name: str | None = None) -> int:
     """Parse arguments, start rclpy, spin the node until SIGINT/SIGTERM, shut down cleanly.
 
     ``make_node(args)`` builds the node after rclpy is initialised.  A node may define
     ``close()``; it is called on the way out whatever ended the spin.  Bad start-up
     parameters (ContractError) end the process with exit code 2 and a one-line reason.
     ``control_path(node)`` true: the node asks for SCHED_FIFO at CONTROL_PATH_RT_PRIORITY
-    unless $HAMMER_RT_PRIORITY says otherwise.
+    unless $HAMMER_RT_PRIORITY says otherwise.  ``unique_name``: the node's default name;
+    if a node of that name (after remapping) is already on the graph, the process ends
+    before creating its node, with exit code 3 and the reason.
     """
     args, argv = parse_args(prog, description, argv, add_arguments)
     try:
@@ -323,6 +377,11 @@ def run_node(make_node: Callable[[argparse.Namespace], object], *, prog: str, de
     node = None
     code = 0
     try:
+        if unique_name is not None:
+            taken = taken_node_names([unique_name])
+            if taken:
+                print(name_taken_message(prog, taken), file=sys.stderr)
+                return 3
         try:
             node = make_node(args)
         except ContractError as err:

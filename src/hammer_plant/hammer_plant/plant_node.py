@@ -10,6 +10,10 @@ late command (the timer polls at a quarter of the timeout rather than being rese
 sample, which would cost the executor more than the sample). Nothing blocks inside a
 callback, so this runs on EventsExecutor and SingleThreadedExecutor alike.
 realtime: a wall-clock timer steps the plant each period with the latest command.
+
+Like a real servo amplifier, the valve gets the safe current when commands stop for
+``amplifier_command_timeout_s`` of plant time, and while two or more nodes publish on the
+command topic (one writer per actuator: hammer_msgs_py.writers), until one is gone.
 """
 from __future__ import annotations
 
@@ -27,7 +31,7 @@ from std_msgs.msg import Float64, Float64MultiArray
 
 from hammer_msgs_py import labelled
 from hammer_msgs_py.adapters import AdcFrame, HammerState, PlantPressures, ValveCommand
-from hammer_msgs_py.diagnostics import OK, WARN, DiagnosticReport
+from hammer_msgs_py.diagnostics import ERROR, OK, WARN, DiagnosticReport
 from hammer_msgs_py.errors import ContractError
 from hammer_msgs_py.names import SAFE_VALVE_CURRENT_MA, Nodes, Topics
 from hammer_msgs_py.parameters import declare
@@ -35,6 +39,7 @@ from hammer_msgs_py.params_plant_sim import MODE_LOCKSTEP, MODE_REALTIME, PLANT_
 from hammer_msgs_py.qos import CLOCK_QOS, SAMPLE_QOS
 from hammer_msgs_py.runtime import attach_diagnostics, run_node
 from hammer_msgs_py.timeconv import s_to_stamp
+from hammer_msgs_py.writers import WRITER_CHECK_PERIOD_S, WriterWatch, poll_writers
 
 from .faults import AdcFaultInjector, AdcFaultSettings
 from .latency import LatencyMonitor
@@ -45,13 +50,18 @@ _FAULT_PARAMS = ("fault_spike_rate_hz", "fault_spike_amplitude_v", "fault_spike_
                  "fault_drop_probability", "fault_frozen_sensor")
 
 
+def _stamp_text(stamp_s: float | None) -> str:
+    return "none" if stamp_s is None else f"{stamp_s:.4f}"
+
+
 class PlantSimNode(Node):
     def __init__(self, *, context=None, parameter_overrides=None,
                  plant_params: PlantParams | None = None) -> None:
         super().__init__(Nodes.PLANT_SIM, context=context, parameter_overrides=parameter_overrides)
         self.report = DiagnosticReport(name=f"{Nodes.PLANT_SIM}: plant simulator")
         for counter in ("samples", "commands_received", "commands_refused", "late_commands", "realtime_overruns",
-                        "frames_dropped", "spiked_samples", "truth_refused", "parameters_refused"):
+                        "frames_dropped", "spiked_samples", "truth_refused", "parameters_refused",
+                        "amplifier_timeouts", "writer_conflicts", "safe_current_steps"):
             self.report.counters[counter] = 0
         self._values = declare(self, PLANT_SIM_PARAMS, on_change=self._on_parameters)
         v = self._values
@@ -72,6 +82,12 @@ class PlantSimNode(Node):
                                         adc_range_v=(tr_params.adc_min_v, tr_params.adc_max_v))
         self._apply_plant_faults(v)
         self._held_ma = SAFE_VALVE_CURRENT_MA  # until a controller speaks
+        self._last_command_s = self.plant.time_s   # plant time of the last valid command
+        self._commanded = False                     # a valid command came at least once
+        self._amplifier_timed_out = False
+        self.amplifier_timeout_at_s = None          # stamp time of the latest timeout
+        self.writers = WriterWatch(Topics.VALVE_COMMAND)
+        self.writer_conflict_at_s = None            # stamp time of the latest conflict
         self._sequence = 0
         self._awaiting = False
         self._started = False
@@ -108,6 +124,7 @@ class PlantSimNode(Node):
             self._publish_sample()
             self.create_timer(self.period_s, self._on_realtime_tick, clock=wall)
         self._publish_diagnostics = attach_diagnostics(self, self._reports, v["diagnostics_period_s"])
+        self.create_timer(WRITER_CHECK_PERIOD_S, self._check_writers, clock=wall)
         self.get_logger().info(self._start_up_line(v))
 
     def _start_up_line(self, v: dict) -> str:
@@ -158,6 +175,8 @@ class PlantSimNode(Node):
         counters["commands_received"] += 1
         try:
             self._held_ma = ValveCommand.from_bytes(raw).current_ma
+            self._last_command_s = self.plant.time_s
+            self._commanded = True
         except ContractError as err:
             counters["commands_refused"] += 1
             self.last_refusal = str(err)  # the valve keeps its last good value
@@ -203,14 +222,46 @@ class PlantSimNode(Node):
         if due < 1:
             return
         for _ in range(due):
-            self.plant.step(self._held_ma, self.period_s)
+            self.plant.step(self._valve_ma(), self.period_s)
         self._sequence += due
         if due > 1:
             self.report.count("realtime_overruns", due - 1)
         self._publish_sample()
 
+    def _valve_ma(self) -> float:
+        """The current the amplifier drives this step: the held command, or the safe current
+        while two nodes write commands or after the command timeout."""
+        timed_out = self._commanded and (
+            self.plant.time_s - self._last_command_s > self._values["amplifier_command_timeout_s"])
+        if timed_out and not self._amplifier_timed_out:
+            self.report.counters["amplifier_timeouts"] += 1
+            self.amplifier_timeout_at_s = self.plant.time_s + self._stamp_offset_s
+            self.get_logger().error(
+                f"amplifier command timeout: no valid command for "
+                f"{self._values['amplifier_command_timeout_s']:g} s: safe current "
+                f"{SAFE_VALVE_CURRENT_MA:g} mA until commands come again")
+        self._amplifier_timed_out = timed_out
+        if timed_out or self.writers.conflict:
+            self.report.counters["safe_current_steps"] += 1
+            return SAFE_VALVE_CURRENT_MA
+        return self._held_ma
+
+    def _check_writers(self) -> None:
+        if self._closed:
+            return
+        change = self.writers.update(poll_writers(self, Topics.VALVE_COMMAND))
+        if change is None:
+            return
+        if change:
+            self.report.counters["writer_conflicts"] = self.writers.conflicts
+            self.writer_conflict_at_s = self.plant.time_s + self._stamp_offset_s
+            self.get_logger().error(self.writers.reason())
+        else:
+            self.get_logger().warning(f"{self.writers.reason()}: its commands drive the valve again")
+        self._publish_diagnostics()
+
     def _advance(self) -> None:
-        self.plant.step(self._held_ma, self.period_s)
+        self.plant.step(self._valve_ma(), self.period_s)
         self._sequence += 1
         self._publish_sample()
 
@@ -270,7 +321,11 @@ class PlantSimNode(Node):
             self._values[k] for k in ("fault_valve_null_offset_ma", "fault_supply_pressure_loss")) \
             or self._values["fault_sensor_noise_scale"] != 1.0
         problems = r.counters["commands_refused"] or r.counters["late_commands"] or r.counters["truth_refused"]
-        if faults:
+        if self.writers.conflict:
+            r.set(ERROR, self.writers.reason())
+        elif self._amplifier_timed_out:
+            r.set(ERROR, "amplifier command timeout: no valid command, valve at the safe current")
+        elif faults:
             r.set(WARN, "fault injection active")
         elif problems:
             r.set(WARN, f"refused or late commands; last refusal: {self.last_refusal or 'none'}")
@@ -280,7 +335,10 @@ class PlantSimNode(Node):
                          "sample_rate_hz": str(self._values["sample_rate_hz"]),
                          "held_command_ma": f"{self._held_ma:.3f}",
                          "blow_count": str(self.plant.truth.blow_count),
-                         "last_refusal": self.last_refusal or "none"})
+                         "last_refusal": self.last_refusal or "none",
+                         "valve_writers": ", ".join(w.full_name for w in self.writers.writers) or "none",
+                         "writer_conflict_at_s": _stamp_text(self.writer_conflict_at_s),
+                         "amplifier_timeout_at_s": _stamp_text(self.amplifier_timeout_at_s)})
         return [r]
 
     def close(self) -> None:
@@ -297,7 +355,8 @@ class PlantSimNode(Node):
 def main(argv=None) -> int:
     return run_node(lambda args: PlantSimNode(), prog="plant_sim",
                     description="Hydraulic forging-hammer plant simulator (A/D frames, truth, /clock).",
-                    argv=argv, control_path=lambda node: node.mode == MODE_REALTIME)
+                    argv=argv, control_path=lambda node: node.mode == MODE_REALTIME,
+                    unique_name=Nodes.PLANT_SIM)
 
 
 if __name__ == "__main__":

@@ -190,7 +190,7 @@ def main(argv=None) -> int:
     return run_node(lambda args: SensorDriverNode(), prog="sensor_driver",
                     description="Sensor driver: A/D frames (topic or bag) -> calibrated, filtered "
                                 "/hammer/state with health on /diagnostics.",
-                    argv=argv, control_path=lambda node: True)
+                    argv=argv, control_path=lambda node: True, unique_name=Nodes.SENSOR_DRIVER)
 
 
 if __name__ == "__main__":

@@ -242,7 +242,7 @@ def main(argv=None) -> int:
                     description="Operating-handle teleop: /joy (or the keyboard with "
                                 "-p mode:=keyboard) -> ram setpoints on /hammer/reference. "
                                 f"Keyboard: {KEY_HELP}.",
-                    argv=argv)
+                    argv=argv, unique_name=Nodes.HANDLE_TELEOP)
 
 
 if __name__ == "__main__":

@@ -4,7 +4,10 @@ A thin shell over the planner core: parameters (``hammer_msgs_py.params_planner`
 and describe the blow program, ``/hammer/planner/strike`` starts it, every state sample
 goes to the program, and what the program answers is published: a JointTrajectory on
 ``/hammer/reference``, one labelled report per blow on ``/hammer/blows``.
-``/hammer/planner/stop`` ends the program after a safe return.  An impossible request is
+``/hammer/planner/stop`` ends the program after a safe return.  The planner yields the
+reference topic to any other writer (the operating handle wins): a reference from another
+node ends the program at once, and a strike is refused until the topic has been quiet of
+others for ``REFERENCE_YIELD_S`` (hammer_msgs_py.writers).  An impossible request is
 refused with its reason (parameter result or service response) and counted on
 ``/diagnostics``; the node keeps running.
 """
@@ -15,6 +18,8 @@ import time
 from typing import Any
 
 from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Empty, Float64MultiArray
 from std_srvs.srv import Trigger
@@ -28,6 +33,7 @@ from hammer_msgs_py.parameters import declare
 from hammer_msgs_py.params_planner import PLANNER_PARAMS
 from hammer_msgs_py.qos import EVENT_QOS, REFERENCE_QOS, SAMPLE_QOS
 from hammer_msgs_py.runtime import attach_diagnostics, run_node
+from hammer_msgs_py.writers import ForeignWriterWatch, OwnPayloads, names_text, poll_writers, Writer
 
 from .calibration import load_calibration
 from .controller_watch import ControllerWatch
@@ -39,7 +45,12 @@ from .settings import build_program, check_request, planner_config
 
 _COUNTERS = ("states", "states_refused", "strikes_accepted", "requests_refused", "blows",
              "references_published", "missed_blows", "strike_delays", "late_strikes", "stops",
-             "publish_errors", "blow_requests", "statuses", "statuses_refused", "programs_aborted")
+             "publish_errors", "blow_requests", "statuses", "statuses_refused", "programs_aborted",
+             "foreign_references")
+# Other writers' references as they come from now on: volatile, so a reference another
+# node sent long ago (the topic is transient-local) does not count as one sent now.
+_WATCH_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE)
 
 
 class PlannerNode(Node):
@@ -72,6 +83,10 @@ class PlannerNode(Node):
         self.create_subscription(Float64MultiArray, Topics.CONTROLLER_STATUS, self._on_controller_status,
                                  SAMPLE_QOS, raw=True)
         self.create_subscription(Empty, Topics.BLOW_REQUEST, self._on_blow_request, EVENT_QOS)
+        self._own_references = OwnPayloads()
+        self.other_writers = ForeignWriterWatch()
+        self.other_writer_names = "none"
+        self.create_subscription(JointTrajectory, Topics.REFERENCE, self._on_reference, _WATCH_QOS, raw=True)
         self.create_service(Trigger, Services.STRIKE, self._on_strike)
         self.create_service(Trigger, Services.STOP, self._on_stop)
         self.publish_diagnostics = attach_diagnostics(self, self._reports, self.values["diagnostics_period_s"])
@@ -100,6 +115,7 @@ class PlannerNode(Node):
         r.values["last_refusal"] = self.last_refusal
         r.values["last_outcome"] = self.last_outcome
         r.values["controller"] = self.controller.not_ready_reason() or "armed"
+        r.values["other_reference_writers"] = self.other_writer_names
         r.values["energy_ratio"] = f"{self.energy_learner.ratio:.4f}"
         r.values["lift_offset_m"] = f"{self.lift_learner.offset_m:.4f}"
         if self.last_blow is not None:
@@ -162,7 +178,7 @@ class PlannerNode(Node):
             except ContractError as err:
                 self._refuse("publish_errors", f"reference not published: {err}")
             else:
-                self._reference_pub.publish(msg)
+                self._reference_pub.publish(self._own_references.sent(serialize_message(msg)))
                 self.report.count("references_published")
         if event.blow is not None:
             b = event.blow
@@ -186,10 +202,30 @@ class PlannerNode(Node):
             self.program = None
             self.publish_diagnostics()
 
+    def _on_reference(self, raw: bytes) -> None:
+        """Another node's reference: the planner yields (the handle wins over a program)."""
+        if self._own_references.is_own(raw):
+            return
+        self.other_writers.foreign(time.monotonic())
+        self.report.count("foreign_references")
+        me = Writer(self.get_name(), self.get_namespace())
+        self.other_writer_names = names_text(
+            [w for w in poll_writers(self, Topics.REFERENCE) if w != me])
+        if self.program is not None:
+            reason = (f"another node ({self.other_writer_names}) sent a reference on "
+                      f"{Topics.REFERENCE}: it has the ram (the handle wins over a program)")
+            self._refuse("programs_aborted", f"program aborted: {reason}")
+            self._handle(self.program.abort(reason))
+
     # ------------------------------------------------------------------ requests
     def _start(self, program: BlowProgram) -> tuple[bool, str]:
         if self.running:
             return False, self._refuse("requests_refused", "refused: a program is running; stop it first")
+        busy_s = self.other_writers.busy_for_s(time.monotonic())
+        if busy_s > 0.0:
+            return False, self._refuse(
+                "requests_refused", f"refused: another node ({self.other_writer_names}) is sending "
+                f"references on {Topics.REFERENCE} (the handle wins); try again in {busy_s:.1f} s")
         if self.last_sample is None:
             return False, self._refuse("requests_refused", "refused: no state received yet")
         reason = self.controller.not_ready_reason()
@@ -240,7 +276,7 @@ def main(argv=None) -> int:
                     description="Blow-energy planner of the forging hammer: blow programs "
                                 "(single, continuous, forge to pass, pass schedule) -> ram "
                                 "references on /hammer/reference, one report per blow on /hammer/blows.",
-                    argv=argv)
+                    argv=argv, unique_name=Nodes.PLANNER)
 
 
 if __name__ == "__main__":

@@ -7,6 +7,10 @@ keyboard mode (``--ros-args -p mode:=keyboard``, in a terminal): the first arrow
 engages; arrow keys up/down move the setpoint by ``key_step_m``, space requests a blow, q quits.
 Both publish nothing before the operator acts, and nothing before a fresh /hammer/state:
 each engagement starts exactly where the ram is measured, then moves rate limited.
+Two handles at once would fight over the ram: an engaged handle that sees another node's
+tracking reference stops sending until its deadman is released (or, on the keyboard, until
+a key is pressed again), and says so. The planner's references (the forging window) do not
+stop it: the planner yields to the handle (hammer_msgs_py.writers).
 """
 from __future__ import annotations
 
@@ -15,6 +19,8 @@ import os
 import sys
 
 from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState, Joy
 from std_msgs.msg import Empty
 from trajectory_msgs.msg import JointTrajectory
@@ -22,11 +28,12 @@ from trajectory_msgs.msg import JointTrajectory
 from hammer_msgs_py.adapters import HammerState, JoyInput, ReferenceTrajectory
 from hammer_msgs_py.diagnostics import OK, WARN, DiagnosticReport
 from hammer_msgs_py.errors import ContractError
-from hammer_msgs_py.names import Nodes, Topics
+from hammer_msgs_py.names import Nodes, ReferenceWindow, Topics
 from hammer_msgs_py.parameters import declare
 from hammer_msgs_py.params_handle_teleop import HANDLE_TELEOP_PARAMS, MODE_KEYBOARD
 from hammer_msgs_py.qos import EVENT_QOS, JOY_QOS, REFERENCE_QOS, SAMPLE_QOS
 from hammer_msgs_py.runtime import attach_diagnostics, run_node
+from hammer_msgs_py.writers import OwnPayloads, Writer, names_text, poll_writers
 
 from .teleop_core import (ENGAGED, JOY_TIMEOUT, NO_DEADMAN, WAITING_FOR_JOY, WAITING_FOR_KEY,
                           WAITING_FOR_STATE, JoyMapper, JoyRefused, KeyboardMapper,
@@ -38,6 +45,9 @@ _CONFIG_FIELDS = ("axis_index", "axis_mode", "axis_scale", "axis_center_m", "axi
 REFUSAL_HOLD_S = 2.0
 KEY_HELP = "arrows up/down: move the ram setpoint, space: blow, q: quit"
 WAITING_LOG_PERIOD_S = 2.0  # throttle of the "waiting for state" log line
+# Other writers' references from now on (the topic is transient-local: an old one is not news).
+_WATCH_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE)
 
 
 def teleop_config(values: dict) -> TeleopConfig:
@@ -46,8 +56,8 @@ def teleop_config(values: dict) -> TeleopConfig:
 
 class HandleTeleopNode(Node):
     def __init__(self, *, context=None, parameter_overrides=None, key_fd: int | None = None,
-                 on_quit=None, echo=None) -> None:
-        super().__init__(Nodes.HANDLE_TELEOP, context=context,
+                 on_quit=None, echo=None, node_name: str = Nodes.HANDLE_TELEOP) -> None:
+        super().__init__(node_name, context=context,
                          parameter_overrides=parameter_overrides)
         self._values = declare(self, HANDLE_TELEOP_PARAMS, on_change=self._on_parameters)
         try:
@@ -58,7 +68,7 @@ class HandleTeleopNode(Node):
         self.mapper = KeyboardMapper(config) if self.keyboard_mode else JoyMapper(config)
         self.report = DiagnosticReport(name=f"{self.get_name()}: operating handle teleop")
         for counter in ("joy_received", "joy_refused", "states_refused", "setpoints",
-                        "blow_requests", "keys"):
+                        "blow_requests", "keys", "foreign_references", "yields"):
             self.report.counters[counter] = 0
         self.last_refusal = ""
         self._last_refusal_s = -math.inf
@@ -69,6 +79,9 @@ class HandleTeleopNode(Node):
         self._period_s = 1.0 / self._values["publish_rate_hz"]
 
         self._ref_pub = self.create_publisher(JointTrajectory, Topics.REFERENCE, REFERENCE_QOS)
+        self._own_references = OwnPayloads()
+        self.yielded_to = ""  # the other handle(s) this one stopped for, while engaged
+        self.create_subscription(JointTrajectory, Topics.REFERENCE, self._on_reference, _WATCH_QOS, raw=True)
         self._blow_pub = self.create_publisher(Empty, Topics.BLOW_REQUEST, EVENT_QOS)
         self.create_subscription(JointState, Topics.STATE, self._on_state, SAMPLE_QOS)
         self._keys = None
@@ -153,12 +166,31 @@ class HandleTeleopNode(Node):
                 self.get_logger().warning(self._waiting_for_state_text(),
                                           throttle_duration_sec=WAITING_LOG_PERIOD_S)
         self.tick_state = tick.state
+        if self.yielded_to and tick.state != ENGAGED:
+            self.yielded_to = ""  # released: the next engagement may send again
         setpoint = tick.setpoint_m
-        if setpoint is None:
+        if setpoint is None or self.yielded_to:
             return
         msg = ReferenceTrajectory(0.0, (self._period_s,), (setpoint,)).to_msg()
-        self._ref_pub.publish(msg)
+        self._ref_pub.publish(self._own_references.sent(serialize_message(msg)))
         self.report.count("setpoints")
+
+    def _on_reference(self, raw: bytes) -> None:
+        if self._own_references.is_own(raw):
+            return
+        self.report.count("foreign_references")
+        try:
+            window = deserialize_message(raw, JointTrajectory).header.frame_id
+        except Exception:  # noqa: BLE001 - unreadable: the controller refuses it anyway
+            return
+        if window == ReferenceWindow.FORGING or self.tick_state != ENGAGED or self.yielded_to:
+            return  # the planner's (it yields to the handle), or this handle is not sending
+        me = Writer(self.get_name(), self.get_namespace())
+        self.yielded_to = names_text([w for w in poll_writers(self, Topics.REFERENCE) if w != me])
+        self.report.count("yields")
+        self.get_logger().error(f"another node ({self.yielded_to}) sends references on {Topics.REFERENCE}: "
+                                "this handle stopped sending; release the deadman (or press a key) to take over again")
+        self._publish_diagnostics()
 
     def _waiting_for_state_text(self) -> str:
         return (f"waiting for state: no {Topics.STATE} younger than "
@@ -168,6 +200,7 @@ class HandleTeleopNode(Node):
         """The keyboard's tick, or None once it quits."""
         for key in self._keys.read_keys():
             self.report.count("keys")
+            self.yielded_to = ""  # a key is the operator taking over again
             if key == "q":
                 self._quit()
                 return None
@@ -202,7 +235,10 @@ class HandleTeleopNode(Node):
     def _reports(self) -> list[DiagnosticReport]:
         r = self.report
         now_s = self._now_s()
-        if self.tick_state == JOY_TIMEOUT:
+        if self.yielded_to:
+            r.set(WARN, f"another node ({self.yielded_to}) sends references: this handle stopped "
+                        "sending (release the deadman to take over again)")
+        elif self.tick_state == JOY_TIMEOUT:
             r.set(WARN, f"/joy silent for more than {self._values['joy_timeout_s']:g} s: "
                         "setpoints stopped, holding")
         elif self.tick_state == WAITING_FOR_STATE:

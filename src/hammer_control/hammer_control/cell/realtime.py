@@ -15,9 +15,11 @@ import sys
 import rclpy
 from rclpy.executors import ExternalShutdownException
 
+from hammer_msgs_py.names import Nodes
 from hammer_msgs_py.runtime import (CONTROL_PATH_RT_PRIORITY, CPU_AFFINITY_ENV, RT_PRIORITY_ENV,
                                     apply_cpu_affinity, close_nodes, enter_realtime, init_ros,
-                                    make_executor, realtime_priority_setting, stop_processes)
+                                    make_executor, name_taken_message, realtime_priority_setting,
+                                    stop_processes, taken_node_names)
 
 from hammer_msgs_py.params_plant_sim import PLANT_SIM_PARAMS
 
@@ -58,8 +60,24 @@ def start_planner(argv) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, "-m", PLANNER_MODULE, *ros_arguments(argv)], env=env)
 
 
+def names_taken_on_graph() -> list[str]:
+    """The cell's control-path node names another node already has (one writer per
+    actuator), looked up on a context of its own that is shut down again, so that the
+    middleware threads of the cell's context still start after its CPU affinity is set."""
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        return taken_node_names([Nodes.CONTROLLER, Nodes.PLANT_SIM, Nodes.SENSOR_DRIVER], context=context)
+    finally:
+        rclpy.try_shutdown(context=context)
+
+
 def run_realtime(argv, *, sample_rate_hz: float = 250.0, mode: str = "fuzzy_pid",
                  bag_path=None) -> int:
+    taken = names_taken_on_graph()
+    if taken:
+        print(name_taken_message("cell", taken), file=sys.stderr)
+        return 3
     planner = start_planner(argv)  # before this process takes its CPUs and priority
     nodes = []
     try:

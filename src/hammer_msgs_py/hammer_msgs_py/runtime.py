@@ -294,24 +294,23 @@ def parse_args(prog: str, description: str, argv: Sequence[str] | None,
     return parser.parse_args(split_ros_args(argv)), argv
 
 
-# Start-up check for a node name already on the graph: how long to look, at most, and how
-# long the graph must stay unchanged once another node is seen. Discovery over localhost
-# usually takes under 0.1 s but was seen to take 1.6 s when a first announcement was lost;
-# a name taken later than this is still caught at run time as a second writer
+# Start-up check for a node name already on the graph: how long to look. Discovery over
+# localhost usually takes under 0.1 s but was seen to take 1.6 s when a first announcement
+# was lost, and each process's node names arrive on their own (so "the graph stopped
+# changing" is no sign that it is complete: that missed a running controller among five
+# processes). A name taken later than this is still caught at run time as a second writer
 # (hammer_msgs_py.writers).
 NAME_CHECK_WAIT_S = 2.0
-NAME_CHECK_SETTLE_S = 0.3
 
 
-def taken_node_names(names: Sequence[str], context=None, wait_s: float = NAME_CHECK_WAIT_S,
-                     settle_s: float = NAME_CHECK_SETTLE_S) -> list[str]:
+def taken_node_names(names: Sequence[str], context=None, wait_s: float = NAME_CHECK_WAIT_S) -> list[str]:
     """Which of ``names`` (in the namespace this process's arguments give) another node of
     the graph already has, looked up before this process creates them.
 
     A probe node named ``names[0]`` is created, so the process's remapping (``-r
     __node:=NAME``, ``-r __ns:=NS``) applies to it as to the node it stands for; its own name
-    then counts once. It looks until the graph has been unchanged for ``settle_s`` after
-    another node was seen, or ``wait_s`` at most, and is destroyed before returning.
+    then counts once. It looks for ``wait_s`` (less when a name is found), and is destroyed
+    before returning.
     """
     import rclpy
 
@@ -320,18 +319,13 @@ def taken_node_names(names: Sequence[str], context=None, wait_s: float = NAME_CH
         namespace = probe.get_namespace()
         wanted = [(probe.get_name(), namespace)] + [(n, namespace) for n in names[1:]]
         start = time.monotonic()
-        seen, changed_at = None, start
         while True:
             graph = probe.get_node_names_and_namespaces()
             taken = [f"{ns.rstrip('/')}/{n}" for i, (n, ns) in enumerate(wanted)
                      if graph.count((n, ns)) > (1 if i == 0 else 0)]
             if taken:
                 return taken
-            now = time.monotonic()
-            if graph != seen:
-                seen, changed_at = graph, now
-            others = len(graph) > 1
-            if now - start >= wait_s or (others and now - changed_at >= settle_s):
+            if time.monotonic() - start >= wait_s:
                 return []
             time.sleep(0.02)
     finally:

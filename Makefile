@@ -3,6 +3,7 @@
 #   make test   set up everything, then run the whole test suite
 #   make setup  only the set-up (.venv, pinned requirements, colcon build into install/)
 #   make bench  set up, then run the benchmarks into results/bench.json
+#   make faults set up, then run the fault campaign into results/latest/faults.json
 # Every step is skipped when it is already up to date.
 
 PYTHON ?= $(shell command -v python3.11 || command -v python3)
@@ -16,10 +17,10 @@ SOURCES := $(shell find src -type f \( -name '*.py' -o -name 'package.xml' -o -n
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 export MPLBACKEND ?= Agg
 
-.PHONY: setup test run bench docs results-doc tune clean help
+.PHONY: setup test run bench faults docs results-doc tune clean help
 
 help:
-	@sed -n '2,7p' Makefile
+	@sed -n '2,8p' Makefile
 
 setup: $(BUILD_STAMP)
 
@@ -47,6 +48,10 @@ run: setup
 
 bench: setup
 	PYTHONPATH=$(SRC_PATH) $(VPY) bench/run.py $(BENCH_ARGS)
+
+# Fault campaign (docs/RELIABILITY.md): results/latest/faults.json and the doc's table.
+faults: setup
+	PYTHONPATH=$(SRC_PATH) $(VPY) -m hammer_control.cell.faults $(FAULTS_ARGS)
 
 docs: setup
 	PYTHONPATH=$(SRC_PATH) $(VPY) -m hammer_msgs_py.docgen docs/INTERFACES.md

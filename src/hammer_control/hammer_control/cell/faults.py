@@ -89,14 +89,15 @@ SCENARIOS = (
              sig.state_delay_burst_50ms, L, True),
     # hydraulics
     Scenario("supply_pressure_minus_30pct", "hydraulics",
-             "pump pressure setting 30 % low: a 12 kJ blow is still struck and reported, the ram comes back up "
-             "(>= 0.9 m), no watchdog trip, armed; the energy shortfall is measured and reported",
+             "pump pressure setting 30 % low, three 12 kJ blows in a row: each is struck and reported and the ram "
+             "comes back up (>= 0.9 m), no watchdog trip, armed; the accumulator's fall and the energy shortfall "
+             "are measured and reported",
              "a weak supply costs blow energy but not control",
              sig.supply_pressure_minus_30pct, L),
     Scenario("pump_failure", "hydraulics",
-             "pump lost: the accumulator alone still strikes the 12 kJ blow and lifts the ram back (>= 0.9 m); "
-             "no watchdog trip; the accumulator's pressure drop is measured and reported",
-             "the accumulator carries the cell through a pump failure for the blow under way",
+             "pump lost, three 12 kJ blows in a row: the accumulator alone strikes each and lifts the ram back "
+             "(>= 0.9 m); no watchdog trip, armed; the accumulator's fall and the energies are measured and reported",
+             "the accumulator carries the cell through a pump failure for the blows under way",
              sig.pump_failure, L),
     Scenario("valve_null_offset_2ma", "hydraulics",
              "servo-valve null shifted by 2 mA while holding at 0.5 m: the integral action takes it out (hold "

@@ -54,6 +54,7 @@ class Observer(Node):
         self.status_arrival_s: list[float] = []  # simulated time (the newest truth) at arrival
         self.accumulator_pa: list[float] = []
         self.references_seen = 0
+        self.last_reference_m = math.nan
         self.joy: tuple[float, int] | None = None  # (lever, deadman) while the handle is held
         self.create_subscription(JointState, Topics.PLANT_TRUTH, self._on_truth, SAMPLE_QOS, raw=True)
         self.create_subscription(Float64MultiArray, Topics.CONTROLLER_STATUS, self._on_status,
@@ -87,6 +88,8 @@ class Observer(Node):
 
     def _on_reference(self, msg) -> None:
         self.references_seen += 1
+        if msg.points:
+            self.last_reference_m = msg.points[-1].positions[0]
 
     @property
     def reference_pub(self):

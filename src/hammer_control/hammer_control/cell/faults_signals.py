@@ -210,40 +210,46 @@ def state_delay_burst_50ms() -> Outcome:
 
 
 # ------------------------------------------------------------------ hydraulics
-def _blow_with(plant: dict) -> Outcome:
+HYDRAULIC_BLOWS = 3
+
+
+def _blows_with(plant: dict) -> Outcome:
+    """Three single 12 kJ blows in a row on the billet, each back to the top before the next."""
     cell = LockstepCell(ram0_m=1.0, workpiece_m=CELL_BILLET_M, plant=plant, planner=True)
     try:
         cell.arm()
         cell.run_for(0.2)
-        p0 = cell.observer.accumulator_pa[-1]
-        cell.strike()
-        landed = cell.run_until(lambda: len(cell.client.blows) >= 1, 10.0)
-        cell.run_until(lambda: cell.ram_m() >= 0.9 and cell.ram_velocity_mps() < 0.05, 5.0)
-        blow = cell.client.blows[0] if cell.client.blows else None
-        p1 = min(cell.observer.accumulator_pa[-500:])
-        ctl = cell.fresh_counters(Nodes.CONTROLLER)
+        pressures = [cell.observer.accumulator_pa[-1]]
+        back = []
+        for i in range(HYDRAULIC_BLOWS):
+            cell.strike()
+            cell.run_until(lambda: len(cell.client.blows) > i, 10.0)
+            back.append(cell.run_until(lambda: cell.ram_m() >= 0.9 and abs(cell.ram_velocity_mps()) < 0.05
+                                       and cell.planner.program is None, 10.0))
+            pressures.append(min(cell.observer.accumulator_pa[-500:]))
+        energies = [b.delivered_energy_j for b in cell.client.blows]
         silent = cell.silent_nodes()
-        delivered = blow.delivered_energy_j if blow else math.nan
-        checks = {"blow struck and reported": landed and delivered > 0.0,
-                  "ram back up (>= 0.9 m)": cell.ram_m() >= 0.9,
+        ctl = cell.counters(Nodes.CONTROLLER)
+        checks = {f"{HYDRAULIC_BLOWS} blows struck and reported": len(energies) == HYDRAULIC_BLOWS and min(energies) > 0,
+                  "ram back up (>= 0.9 m) after each": all(back),
                   "no watchdog trip": ctl.get("watchdog_trips") == "0", "stayed armed": cell.armed()}
-        measured = (f"blow {delivered:.0f} J of {ENERGY_J:.0f} J requested ({100 * (delivered / ENERGY_J - 1):+.1f} %); "
-                    f"ram back at {cell.ram_m():.3f} m; accumulator {p0 / 1e6:.2f} -> {p1 / 1e6:.2f} MPa; "
-                    f"watchdog trips {ctl.get('watchdog_trips')}")
+        measured = (f"blows {', '.join(f'{e:.0f}' for e in energies)} J of {ENERGY_J:.0f} J requested; accumulator "
+                    f"{' -> '.join(f'{p / 1e6:.2f}' for p in pressures)} MPa (lowest after each blow); ram back up "
+                    f"after each: {all(back)}; watchdog trips {ctl.get('watchdog_trips')}")
         return Outcome(measured, checks, None, silent,
-                       {"delivered_energy_j": round(delivered, 1), "accumulator_start_mpa": round(p0 / 1e6, 3),
-                        "accumulator_lowest_mpa": round(p1 / 1e6, 3),
+                       {"delivered_energy_j": [round(e, 1) for e in energies],
+                        "accumulator_mpa": [round(p / 1e6, 3) for p in pressures],
                         "controller.watchdog_trips": ctl.get("watchdog_trips")})
     finally:
         cell.close()
 
 
 def supply_pressure_minus_30pct() -> Outcome:
-    return _blow_with({"fault_supply_pressure_loss": 0.3})
+    return _blows_with({"fault_supply_pressure_loss": 0.3})
 
 
 def pump_failure() -> Outcome:
-    return _blow_with({"fault_supply_pressure_loss": 1.0})
+    return _blows_with({"fault_supply_pressure_loss": 1.0})
 
 
 def valve_null_offset_2ma() -> Outcome:
@@ -335,12 +341,12 @@ def deadman_released_mid_move() -> Outcome:
         moving = cell.run_until(lambda: cell.ram_m() < 0.42, 5.0)
         cell.observer.joy = (joy_lever_for(0.3), 0)
         release_s, release_m = cell.now_s(), cell.ram_m()
-        setpoint_m = cell.handles[0].mapper.shaper.setpoint_m
         refs_at_release = cell.observer.references_seen
         rest = cell.run_until(lambda: abs(cell.ram_velocity_mps()) < 0.01 and cell.now_s() > release_s + 0.2, 2.0)
         rest_ms = 1e3 * (cell.now_s() - release_s)
         cell.run_for(0.5)
         after = cell.observer.references_seen - refs_at_release
+        setpoint_m = cell.observer.last_reference_m  # the handle's last setpoint, which the controller holds
         travel_mm = 1e3 * abs(cell.ram_m() - release_m)
         off_mm = 1e3 * abs(cell.ram_m() - setpoint_m)
         handle = cell.fresh_counters(Nodes.HANDLE_TELEOP)

@@ -58,7 +58,7 @@ def _clamp(value, bounds):
 class ControllerNode(Node):
     def __init__(self, *, context=None, parameter_overrides=None, node_name=Nodes.CONTROLLER):
         super().__init__(node_name, context=context, parameter_overrides=parameter_overrides)
-        self.report = DiagnosticReport(name=f"{node_name}: ram position controller")
+        self.report = DiagnosticReport(name=f"{self.get_name()}: ram position controller")
         for counter in _COUNTERS:
             self.report.counters[counter] = 0
         self.last_refusal = ""

@@ -295,12 +295,12 @@ def parse_args(prog: str, description: str, argv: Sequence[str] | None,
 
 
 # Start-up check for a node name already on the graph: how long to look. Discovery over
-# localhost usually takes under 0.1 s but was seen to take 1.6 s when a first announcement
-# was lost, and each process's node names arrive on their own (so "the graph stopped
-# changing" is no sign that it is complete: that missed a running controller among five
-# processes). A name taken later than this is still caught at run time as a second writer
-# (hammer_msgs_py.writers).
-NAME_CHECK_WAIT_S = 2.0
+# localhost usually takes under 0.1 s, but a new process saw a running controller only after
+# 1.6-1.9 s in some runs on the loaded 2-core machine (five node processes up), and each
+# process's node names arrive on their own (so "the graph stopped changing" is no sign that
+# it is complete: that missed a running controller). A name taken later than this is still
+# caught at run time as a second writer (hammer_msgs_py.writers).
+NAME_CHECK_WAIT_S = 4.0
 
 
 def taken_node_names(names: Sequence[str], context=None, wait_s: float = NAME_CHECK_WAIT_S) -> list[str]:

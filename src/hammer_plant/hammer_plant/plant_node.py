@@ -58,7 +58,7 @@ class PlantSimNode(Node):
     def __init__(self, *, context=None, parameter_overrides=None,
                  plant_params: PlantParams | None = None) -> None:
         super().__init__(Nodes.PLANT_SIM, context=context, parameter_overrides=parameter_overrides)
-        self.report = DiagnosticReport(name=f"{Nodes.PLANT_SIM}: plant simulator")
+        self.report = DiagnosticReport(name=f"{self.get_name()}: plant simulator")
         for counter in ("samples", "commands_received", "commands_refused", "late_commands", "realtime_overruns",
                         "frames_dropped", "spiked_samples", "truth_refused", "parameters_refused",
                         "amplifier_timeouts", "writer_conflicts", "safe_current_steps"):

@@ -139,7 +139,8 @@ SCENARIOS = (
     Scenario("second_valve_writer", "operator",
              "a second controller under another name (/controller_b) while the cell holds at 0.6 m: plant_sim "
              "names both writers and drives the safe current within 500 ms of the intruder appearing; the cell's "
-             "controller disarms naming it and refuses to arm; the ram goes to the top stop; once the intruder "
+             "controller disarms naming it, and arming is refused (by whichever controller answers the shared arm "
+             "service) naming a second writer; the ram goes to the top stop; once the intruder "
              "is gone the cell re-arms",
              "the valve has one commanding node: a second is detected, named and answered with the safe state",
              proc.second_valve_writer, P, True),

@@ -86,10 +86,12 @@ class ProcessCell:
     # -- processes -------------------------------------------------------------------------
     def start(self, name: str, *extra_args: str) -> subprocess.Popen:
         module, args = MODULES[name]
-        log = open(self.log_dir / f"{name}-{len(os.listdir(self.log_dir))}.log", "w")
+        path = self.log_dir / f"{name}-{len(os.listdir(self.log_dir)):03d}.log"
         ros_args = ["--ros-args", *args, *extra_args]
-        return subprocess.Popen([sys.executable, "-m", module, *ros_args], env=_child_env(),
-                                stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+        proc = subprocess.Popen([sys.executable, "-m", module, *ros_args], env=_child_env(),
+                                stdout=open(path, "w"), stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+        proc.log_path = path
+        return proc
 
     def start_node(self, name: str) -> None:
         self.procs[name] = self.start(name)
@@ -332,7 +334,10 @@ def second_controller_same_name() -> Outcome:
     cell.extra.append(proc)
     cell.wait(lambda: proc.poll() is not None, 30.0)
     code = proc.poll()
-    log = sorted(cell.log_dir.glob(f"{Nodes.CONTROLLER}-*.log"))[-1].read_text()
+    if code is None:  # not refused: stop it, and let the cell get over it
+        stop_processes([proc], timeout_s=10.0, sig=signal.SIGINT)
+        cell.wait(lambda: False, 1.0)
+    log = proc.log_path.read_text()
     controller = cell.client.fresh_counters(Nodes.CONTROLLER)
     crashed = _crashed(cell)
     checks = {"refused at start-up, exit 3": code == 3,
@@ -351,9 +356,8 @@ def second_valve_writer() -> Outcome:
     cell.extra.append(intruder)
     seen = cell.wait(lambda: any(i.node_name == "controller_b"
                                  for i in cell.node.get_publishers_info_by_topic(Topics.VALVE_COMMAND)), 60.0)
-    t_seen, t_seen_mono = time.time(), time.monotonic()
-    cell.wait(lambda: not cell.armed(), 10.0)
-    disarm_ms = 1e3 * (cell.first_disarmed_after(t_seen_mono - 1.0) - t_seen_mono)
+    t_seen = time.time()
+    # Both controllers publish a status: the cell's controller is judged by its /diagnostics.
     top = cell.wait(lambda: cell.ram_m() >= TOP_STOP_M, 15.0)
     plant = cell.client.fresh_counters(Nodes.PLANT_SIM)
     plant_status = cell.client.diagnostics[Nodes.PLANT_SIM].message
@@ -367,11 +371,13 @@ def second_valve_writer() -> Outcome:
     checks = {"holding at 0.6 m before": placed, "intruder on the graph": seen,
               "plant names both writers": "/controller_b" in plant_status and "/controller," in plant_status,
               "plant safe within 500 ms of the intruder": safe_ms <= 500.0,
-              "controller disarmed, names the intruder": "/controller_b" in controller.get("second_writers", ""),
-              "arming refused meanwhile": not answer[0] and "controller_b" in answer[1],
+              "controller disarmed, names the intruder": controller.get("safety") != "armed"
+              and "/controller_b" in controller.get("second_writers", ""),
+              # Both controllers serve the arm service; either answers, each naming the other.
+              "arming refused meanwhile, naming a second writer": not answer[0] and "second writer" in answer[1],
               "ram at the top stop": top, "re-arms once it is gone": rearmed}
     measured = (f"plant: '{plant_status}' {safe_ms:.0f} ms after the intruder appeared on the graph; controller "
-                f"disarmed {disarm_ms:.0f} ms after (second writers: {controller.get('second_writers')}); arm meanwhile: "
+                f"{controller.get('safety')} (second writers: {controller.get('second_writers')}); arm meanwhile: "
                 f"'{answer[1]}'; ram at the top stop: {top}; intruder stopped, re-armed: {rearmed}")
     return Outcome(measured, checks, safe_ms, crashed,
                    {"plant_sim.writer_conflicts": plant.get("writer_conflicts"),

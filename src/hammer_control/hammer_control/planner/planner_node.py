@@ -56,7 +56,7 @@ _WATCH_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
 class PlannerNode(Node):
     def __init__(self, *, context=None, parameter_overrides=None, node_name=Nodes.PLANNER):
         super().__init__(node_name, context=context, parameter_overrides=parameter_overrides)
-        self.report = DiagnosticReport(name=f"{node_name}: blow-energy planner")
+        self.report = DiagnosticReport(name=f"{self.get_name()}: blow-energy planner")
         for counter in _COUNTERS:
             self.report.counters[counter] = 0
         self.last_refusal = ""

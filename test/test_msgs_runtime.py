@@ -102,10 +102,18 @@ def test_control_path_nodes_take_sched_fifo_by_default_where_permitted(tmp_path)
         os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
     except PermissionError:
         permitted = False
+    # The policy is read once the node spins (start-up over: name check, node, scheduling),
+    # not after a fixed time, which a loaded machine's start-up could outlast.
     code = ("import os, sys, threading, time\n"
             "from hammer_msgs_py import runtime\n"
+            "spinning = threading.Event()\n"
+            "spin = runtime.spin_until_shutdown\n"
+            "def spin_and_tell(*args, **kwargs):\n"
+            "    spinning.set()\n"
+            "    return spin(*args, **kwargs)\n"
+            "runtime.spin_until_shutdown = spin_and_tell\n"
             "def report():\n"
-            "    time.sleep(4.0)\n"
+            "    spinning.wait(60.0)\n"
             "    main_thread = threading.main_thread().native_id  # the policy is per thread\n"
             "    print(os.sched_getscheduler(main_thread) == os.SCHED_FIFO, flush=True)\n"
             "    os.kill(os.getpid(), 2)\n"

@@ -303,14 +303,15 @@ def parse_args(prog: str, description: str, argv: Sequence[str] | None,
 NAME_CHECK_WAIT_S = 4.0
 
 
-def taken_node_names(names: Sequence[str], context=None, wait_s: float = NAME_CHECK_WAIT_S) -> list[str]:
+def taken_node_names(names: Sequence[str], context=None, wait_s: float = NAME_CHECK_WAIT_S,
+                     stop: "StopRequest | None" = None) -> list[str]:
     """Which of ``names`` (in the namespace this process's arguments give) another node of
     the graph already has, looked up before this process creates them.
 
     A probe node named ``names[0]`` is created, so the process's remapping (``-r
     __node:=NAME``, ``-r __ns:=NS``) applies to it as to the node it stands for; its own name
-    then counts once. It looks for ``wait_s`` (less when a name is found), and is destroyed
-    before returning.
+    then counts once. It looks for ``wait_s`` (less when a name is found or ``stop`` is
+    requested), and is destroyed before returning.
     """
     import rclpy
 
@@ -325,7 +326,7 @@ def taken_node_names(names: Sequence[str], context=None, wait_s: float = NAME_CH
                      if graph.count((n, ns)) > (1 if i == 0 else 0)]
             if taken:
                 return taken
-            if time.monotonic() - start >= wait_s:
+            if time.monotonic() - start >= wait_s or (stop is not None and stop.requested):
                 return []
             time.sleep(0.02)
     finally:
@@ -372,10 +373,12 @@ def run_node(make_node: Callable[[argparse.Namespace], object], *, prog: str, de
     code = 0
     try:
         if unique_name is not None:
-            taken = taken_node_names([unique_name])
+            taken = taken_node_names([unique_name], stop=stop)
             if taken:
                 print(name_taken_message(prog, taken), file=sys.stderr)
                 return 3
+            if stop.requested:   # a signal during the check: never start
+                return 0
         try:
             node = make_node(args)
         except ContractError as err:

@@ -70,22 +70,22 @@ def blows_rearming(client: CellClient, want: int, timeout_s: float, **program) -
     rearms = 0
     deadline = time.monotonic() + timeout_s
     while len(client.blows) - start < want and time.monotonic() < deadline:
-        remaining = want - (len(client.blows) - start)
-        if program.get("program") == "continuous":
-            ok, message = client.set_planner(**dict(program, blow_count=remaining))
-            assert ok, message
-        ok, message = client.strike_when_ready()
-        assert ok, message
-        done = client.wait(lambda: len(client.blows) - start >= want or planner_idle(client), deadline - time.monotonic())
-        if len(client.blows) - start >= want or not done:
-            break
-        client.wait(lambda: False, 0.5)   # the program ended early: was it a trip?
         if client.fresh_counters(Nodes.CONTROLLER).get("safety") != "armed":
             assert trips(client) > 0, client.counters(Nodes.CONTROLLER)   # only a trip may disarm it
             ok, message = client.arm(timeout_s=30.0)
             assert ok, message
             rearms += 1
         client.wait(lambda: planner_idle(client), 10.0)
+        remaining = want - (len(client.blows) - start)
+        if program.get("program") == "continuous":
+            ok, message = client.set_planner(**dict(program, blow_count=remaining))
+            assert ok, message
+        ok, message = client.strike_when_ready()
+        if not ok:
+            assert "not armed" in message, message   # a trip since the check above
+            continue
+        client.wait(lambda: len(client.blows) - start >= want or planner_idle(client), deadline - time.monotonic())
+        client.wait(lambda: False, 0.5)
     print(f"re-armed {rearms} times after watchdog trips the test did not cause")
     assert len(client.blows) - start >= want, (len(client.blows) - start, client.counters(Nodes.PLANNER))
     return rearms

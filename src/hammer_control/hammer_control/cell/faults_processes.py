@@ -363,7 +363,10 @@ def second_valve_writer() -> Outcome:
     plant_status = cell.client.diagnostics[Nodes.PLANT_SIM].message
     controller = cell.client.fresh_counters(Nodes.CONTROLLER)
     at = plant.get("writer_conflict_at_s", "none")
-    safe_ms = 1e3 * (float(at) - t_seen) if at not in (None, "none") else math.nan
+    # Against the moment this campaign's node saw the intruder: the plant may see it first
+    # (a negative lead, reported as 0 ms with the lead in the text).
+    lead_ms = 1e3 * (float(at) - t_seen) if at not in (None, "none") else math.nan
+    safe_ms = max(0.0, lead_ms)
     answer = cell.client.arm(timeout_s=2.0)
     stop_processes([intruder], timeout_s=10.0, sig=signal.SIGINT)
     rearmed = cell.client.arm(timeout_s=30.0)[0]
@@ -376,7 +379,7 @@ def second_valve_writer() -> Outcome:
               # Both controllers serve the arm service; either answers, each naming the other.
               "arming refused meanwhile, naming a second writer": not answer[0] and "second writer" in answer[1],
               "ram at the top stop": top, "re-arms once it is gone": rearmed}
-    measured = (f"plant: '{plant_status}' {safe_ms:.0f} ms after the intruder appeared on the graph; controller "
+    measured = (f"plant: '{plant_status}' {lead_ms:+.0f} ms from when this campaign's node saw the intruder; controller "
                 f"{controller.get('safety')} (second writers: {controller.get('second_writers')}); arm meanwhile: "
                 f"'{answer[1]}'; ram at the top stop: {top}; intruder stopped, re-armed: {rearmed}")
     return Outcome(measured, checks, safe_ms, crashed,

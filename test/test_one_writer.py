@@ -222,3 +222,18 @@ def test_the_planner_yields_the_reference_to_another_writer(ros_context, executo
     assert planner.other_writer_names == "/handle_teleop"
     ok, message = planner._start(object())  # refused before the program is even looked at
     assert not ok and "/handle_teleop" in message and "the handle wins" in message, message
+
+
+def test_a_node_refused_at_construction_leaves_the_graph(ros_context):
+    """A refused parameter must not leave a half-built node on the graph under its name (the
+    next node of that name would be refused as a duplicate)."""
+    import rclpy
+
+    with pytest.raises(ContractError):
+        PlantSimNode(context=ros_context, parameter_overrides=params(amplifier_command_timeout_s=0.0))
+    other = rclpy.Context()
+    rclpy.init(context=other, domain_id=ros_context.get_domain_id())
+    try:
+        assert taken_node_names(["plant_sim"], context=other, wait_s=1.0) == []
+    finally:
+        rclpy.try_shutdown(context=other)

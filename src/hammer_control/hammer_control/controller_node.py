@@ -33,7 +33,7 @@ from hammer_msgs_py.names import (CONTROLLER_MODES, SAFE_VALVE_CURRENT_MA, Nodes
 from hammer_msgs_py.parameters import declare
 from hammer_msgs_py.params_controller import CONTROLLER_PARAMS
 from hammer_msgs_py.qos import REFERENCE_QOS, SAMPLE_QOS
-from hammer_msgs_py.runtime import attach_diagnostics, run_node, sample_now_s
+from hammer_msgs_py.runtime import attach_diagnostics, destroyed_if_init_fails, run_node, sample_now_s
 from hammer_msgs_py.writers import WRITER_CHECK_PERIOD_S, Writer, WriterWatch, poll_writers
 
 from .controllers import CascadeController, ControllerConfig
@@ -55,6 +55,7 @@ def _clamp(value, bounds):
     return min(max(value, low), high)
 
 
+@destroyed_if_init_fails
 class ControllerNode(Node):
     def __init__(self, *, context=None, parameter_overrides=None, node_name=Nodes.CONTROLLER):
         super().__init__(node_name, context=context, parameter_overrides=parameter_overrides)

@@ -421,3 +421,26 @@ def attach_diagnostics(node, reports_fn: Callable[[], list], period_s: float = 1
 
     node.create_timer(period_s, publish_now)
     return publish_now
+
+
+def destroyed_if_init_fails(cls):
+    """Class decorator for a Node subclass: a constructor that raises (a refused parameter)
+    destroys the half-built node, so that it does not stay on the graph under its name for
+    the life of the process (where it would make the next node of that name a duplicate)."""
+    import functools
+
+    init = cls.__init__
+
+    @functools.wraps(init)
+    def __init__(self, *args, **kwargs):
+        try:
+            init(self, *args, **kwargs)
+        except BaseException:
+            try:
+                self.destroy_node()
+            except Exception:  # noqa: BLE001 - the base constructor itself failed: nothing to destroy
+                pass
+            raise
+
+    cls.__init__ = __init__
+    return cls

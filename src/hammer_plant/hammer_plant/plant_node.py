@@ -37,7 +37,7 @@ from hammer_msgs_py.names import SAFE_VALVE_CURRENT_MA, Nodes, Topics
 from hammer_msgs_py.parameters import declare
 from hammer_msgs_py.params_plant_sim import MODE_LOCKSTEP, MODE_REALTIME, PLANT_SIM_PARAMS
 from hammer_msgs_py.qos import CLOCK_QOS, SAMPLE_QOS
-from hammer_msgs_py.runtime import attach_diagnostics, run_node
+from hammer_msgs_py.runtime import attach_diagnostics, destroyed_if_init_fails, run_node
 from hammer_msgs_py.timeconv import s_to_stamp
 from hammer_msgs_py.writers import WRITER_CHECK_PERIOD_S, WriterWatch, poll_writers
 
@@ -54,6 +54,7 @@ def _stamp_text(stamp_s: float | None) -> str:
     return "none" if stamp_s is None else f"{stamp_s:.4f}"
 
 
+@destroyed_if_init_fails
 class PlantSimNode(Node):
     def __init__(self, *, context=None, parameter_overrides=None,
                  plant_params: PlantParams | None = None) -> None:

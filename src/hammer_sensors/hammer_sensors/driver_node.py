@@ -23,7 +23,7 @@ from hammer_msgs_py.names import Nodes, Topics
 from hammer_msgs_py.parameters import declare
 from hammer_msgs_py.params_sensor_driver import SENSOR_DRIVER_PARAMS, SOURCE_BAG
 from hammer_msgs_py.qos import SAMPLE_QOS
-from hammer_msgs_py.runtime import attach_diagnostics, run_node, sample_now_s
+from hammer_msgs_py.runtime import attach_diagnostics, destroyed_if_init_fails, run_node, sample_now_s
 
 from .driver_core import CHANNELS, DriverCore, config_from_params
 
@@ -54,6 +54,7 @@ def classify_refusal(err: ContractError) -> tuple[str, str | None, float]:
     return "refused_value", None, value
 
 
+@destroyed_if_init_fails
 class SensorDriverNode(Node):
     def __init__(self, *, context=None, parameter_overrides=None) -> None:
         super().__init__(Nodes.SENSOR_DRIVER, context=context,

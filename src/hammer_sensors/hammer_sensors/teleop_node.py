@@ -32,7 +32,7 @@ from hammer_msgs_py.names import Nodes, ReferenceWindow, Topics
 from hammer_msgs_py.parameters import declare
 from hammer_msgs_py.params_handle_teleop import HANDLE_TELEOP_PARAMS, MODE_KEYBOARD
 from hammer_msgs_py.qos import EVENT_QOS, JOY_QOS, REFERENCE_QOS, SAMPLE_QOS
-from hammer_msgs_py.runtime import attach_diagnostics, run_node
+from hammer_msgs_py.runtime import attach_diagnostics, destroyed_if_init_fails, run_node
 from hammer_msgs_py.writers import OwnPayloads, Writer, names_text, poll_writers
 
 from .teleop_core import (ENGAGED, JOY_TIMEOUT, NO_DEADMAN, WAITING_FOR_JOY, WAITING_FOR_KEY,
@@ -54,6 +54,7 @@ def teleop_config(values: dict) -> TeleopConfig:
     return TeleopConfig(**{name: values[name] for name in _CONFIG_FIELDS})
 
 
+@destroyed_if_init_fails
 class HandleTeleopNode(Node):
     def __init__(self, *, context=None, parameter_overrides=None, key_fd: int | None = None,
                  on_quit=None, echo=None, node_name: str = Nodes.HANDLE_TELEOP) -> None:

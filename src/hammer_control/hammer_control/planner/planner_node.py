@@ -32,7 +32,7 @@ from hammer_msgs_py.names import Nodes, ReferenceWindow, Services, Topics
 from hammer_msgs_py.parameters import declare
 from hammer_msgs_py.params_planner import PLANNER_PARAMS
 from hammer_msgs_py.qos import EVENT_QOS, REFERENCE_QOS, SAMPLE_QOS
-from hammer_msgs_py.runtime import attach_diagnostics, run_node
+from hammer_msgs_py.runtime import attach_diagnostics, destroyed_if_init_fails, run_node
 from hammer_msgs_py.writers import ForeignWriterWatch, OwnPayloads, names_text, poll_writers, Writer
 
 from .calibration import load_calibration
@@ -53,6 +53,7 @@ _WATCH_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)
 
 
+@destroyed_if_init_fails
 class PlannerNode(Node):
     def __init__(self, *, context=None, parameter_overrides=None, node_name=Nodes.PLANNER):
         super().__init__(node_name, context=context, parameter_overrides=parameter_overrides)

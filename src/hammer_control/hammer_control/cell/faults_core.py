@@ -6,7 +6,7 @@ from __future__ import annotations
 import json
 import math
 import traceback
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
@@ -139,7 +139,3 @@ def update_doc(doc: Path, table: str) -> None:
     else:
         text = text.rstrip("\n") + ("\n\n" if text else "") + block + "\n"
     doc.write_text(text)
-
-
-def scenario_outcome_dict(outcome: Outcome) -> dict:
-    return asdict(outcome)

@@ -23,7 +23,7 @@ from sensor_msgs.msg import JointState, Joy
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
-from hammer_msgs_py import Nodes, Services, Topics
+from hammer_msgs_py import Topics
 from hammer_msgs_py.adapters import ControllerStatus, HammerState, PlantPressures, ReferenceTrajectory
 from hammer_msgs_py.errors import ContractError
 from hammer_msgs_py.qos import JOY_QOS, REFERENCE_QOS, SAMPLE_QOS
@@ -257,6 +257,3 @@ def joy_lever_for(setpoint_m: float) -> float:
     """The lever deflection that asks handle_teleop (its defaults: 0.5 m centre, 0.4 m per
     unit) for ``setpoint_m``."""
     return (setpoint_m - 0.5) / 0.4
-
-
-__all__ = ["LockstepCell", "joy_lever_for", "PERIOD_S", "Nodes", "Services"]

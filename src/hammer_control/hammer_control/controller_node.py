@@ -13,6 +13,9 @@ Clocks (hammer_msgs_py.clock_offset, docs/DEPLOYMENT.md): a reference starting m
 clock_tolerance_s after the newest state's stamp is refused, one starting more than that
 before it is started now; state stamps further than that from this node's clock are
 reported and arming is refused while they are.
+One writer per actuator: while another node also publishes valve commands, the
+controller is disarmed and refuses to arm, with the intruder's name in /diagnostics
+(hammer_msgs_py.writers).
 """
 from __future__ import annotations
 
@@ -20,6 +23,7 @@ import sys
 import time
 from dataclasses import fields
 
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray
@@ -36,7 +40,8 @@ from hammer_msgs_py.names import (CONTROLLER_MODES, SAFE_VALVE_CURRENT_MA, Nodes
 from hammer_msgs_py.parameters import declare
 from hammer_msgs_py.params_controller import CONTROLLER_PARAMS
 from hammer_msgs_py.qos import REFERENCE_QOS, SAMPLE_QOS
-from hammer_msgs_py.runtime import attach_diagnostics, run_node, sample_now_s
+from hammer_msgs_py.runtime import attach_diagnostics, destroyed_if_init_fails, run_node, sample_now_s
+from hammer_msgs_py.writers import WRITER_CHECK_PERIOD_S, Writer, WriterWatch, poll_writers
 
 from .controllers import CascadeController, ControllerConfig
 from .reference import ReferenceGenerator, TrajectoryError, TrajectoryPoint
@@ -49,7 +54,8 @@ _COUNTERS = ("states", "states_refused", "commands", "references_accepted",
              "references_accepted_forging", "references_refused",
              "references_refused_not_armed", "parameters_refused", "watchdog_trips", "estops",
              "arm_refused", "control_errors", "safe_reverse_commands", "watchdog_deferrals",
-             "references_refused_clock", "references_started_late", "state_clock_disagreements")
+             "references_refused_clock", "references_started_late", "state_clock_disagreements",
+             "writer_conflicts")
 
 
 # The watchdog's tick: the sample period, but at most 250 ticks a second. At 1 kHz a tick
@@ -67,6 +73,7 @@ def _clamp(value, bounds):
     return min(max(value, low), high)
 
 
+@destroyed_if_init_fails
 class ControllerNode(Node):
     """The controller node. ``state_topic`` false: it takes its states from ``take_state``
     (the composed control stack's sensor driver, in-process) instead of /hammer/state."""
@@ -74,7 +81,7 @@ class ControllerNode(Node):
     def __init__(self, *, context=None, parameter_overrides=None, node_name=Nodes.CONTROLLER,
                  state_topic=True):
         super().__init__(node_name, context=context, parameter_overrides=parameter_overrides)
-        self.report = DiagnosticReport(name=f"{node_name}: ram position controller")
+        self.report = DiagnosticReport(name=f"{self.get_name()}: ram position controller")
         for counter in _COUNTERS:
             self.report.counters[counter] = 0
         self.last_refusal = ""
@@ -112,6 +119,9 @@ class ControllerNode(Node):
         self.create_service(Trigger, Services.ESTOP, self._on_estop)
         self.create_service(Trigger, Services.RESET, self._on_reset)
         self.create_timer(watchdog_period_s(config.dt_s), self._on_watchdog_timer)
+        self.writers = WriterWatch(Topics.VALVE_COMMAND, Writer(self.get_name(), self.get_namespace()))
+        self.create_timer(WRITER_CHECK_PERIOD_S, self._check_writers,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.publish_diagnostics = attach_diagnostics(self, self._reports,
                                                       values["diagnostics_period_s"])
 
@@ -151,6 +161,8 @@ class ControllerNode(Node):
         mode = self.safety.mode
         level = OK if mode == ARMED else ERROR if mode in (ESTOP, STALE) else WARN
         message = self.safety.reason
+        if self.writers.conflict:
+            level, message = ERROR, self.writers.reason()
         if self.last_refusal and level == OK:
             level, message = WARN, f"{message}; last refusal: {self.last_refusal}"
         r.set(level, message)
@@ -172,6 +184,8 @@ class ControllerNode(Node):
         r.values.update(self.state_clock.values("state_stamp"))
         r.values["reference_start_offset_ms"] = offset_ms(self.reference_start.last_offset_s)
         r.values["reference_start_offset_beyond_ms"] = offset_ms(self.reference_start.last_beyond_s)
+        r.values["valve_writers"] = ", ".join(w.full_name for w in self.writers.writers) or "none"
+        r.values["second_writers"] = ", ".join(w.full_name for w in self.writers.intruders) or "none"
         # Wall time between two state messages arriving, while armed, since the last arm:
         # how far the control loop was from its sample period (a realtime figure).
         r.values["max_state_gap_ms"] = f"{1e3 * self.max_state_gap_s:.2f}"
@@ -327,6 +341,22 @@ class ControllerNode(Node):
             if current is not None:
                 self._publish_blind(current)
 
+    def _check_writers(self):
+        change = self.writers.update(poll_writers(self, Topics.VALVE_COMMAND))
+        if change is None:
+            return
+        if change:
+            self.report.counters["writer_conflicts"] = self.writers.conflicts
+            if self.safety.armed:
+                self.safety.arm(False, self._now_s())
+                self.reference.clear()
+            self.safety.reason = f"disarmed: {self.writers.reason()}"
+            self.get_logger().error(self.safety.reason)
+        else:
+            self.get_logger().warning(f"{self.writers.reason()}: re-arm to resume")
+            self.safety.reason = "second writer gone: re-arm to resume"
+        self.publish_diagnostics()
+
     def _publish_blind(self, current_ma):
         self._publish(self._counted_safe(current_ma), None)
 
@@ -385,6 +415,8 @@ class ControllerNode(Node):
             ok, message = True, "already armed"     # idempotent: no reset of the law
         elif request.data and self.state_clock.disagreement_s is not None:
             ok, message = False, self._state_clock_problem(self.state_clock.disagreement_s)
+        elif request.data and self.writers.conflict:
+            ok, message = False, self.writers.reason()
             self._refuse("arm_refused", f"arm refused: {message}")
         elif request.data:
             ok, message = self.safety.arm(True, self._now_s())
@@ -421,7 +453,7 @@ def main(argv=None):
     return run_node(lambda args: ControllerNode(), prog="controller",
                     description="Ram position controller (TC, PID, fuzzy-PID) of the forging "
                                 "hammer: /hammer/state + /hammer/reference -> valve command.",
-                    argv=argv, control_path=lambda node: True)
+                    argv=argv, control_path=lambda node: True, unique_name=Nodes.CONTROLLER)
 
 
 if __name__ == "__main__":

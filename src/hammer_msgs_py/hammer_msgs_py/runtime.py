@@ -359,11 +359,58 @@ def parse_args(prog: str, description: str, argv: Sequence[str] | None,
     return parser.parse_args(user_args), argv
 
 
+# Start-up check for a node name already on the graph: how long to look. Discovery over
+# localhost usually takes under 0.1 s, but a new process saw a running controller only after
+# 1.6-1.9 s in some runs on the loaded 2-core machine (five node processes up), and each
+# process's node names arrive on their own (so "the graph stopped changing" is no sign that
+# it is complete: that missed a running controller). A name taken later than this is still
+# caught at run time as a second writer (hammer_msgs_py.writers).
+NAME_CHECK_WAIT_S = 4.0
+
+
+def taken_node_names(names: Sequence[str], context=None, wait_s: float = NAME_CHECK_WAIT_S,
+                     stop: "StopRequest | None" = None) -> list[str]:
+    """Which of ``names`` (in the namespace this process's arguments give) another node of
+    the graph already has, looked up before this process creates them.
+
+    A probe node named ``names[0]`` is created, so the process's remapping (``-r
+    __node:=NAME``, ``-r __ns:=NS``) applies to it as to the node it stands for; its own name
+    then counts once. It looks for ``wait_s`` (less when a name is found or ``stop`` is
+    requested), and is destroyed before returning.
+    """
+    import rclpy
+
+    probe = rclpy.create_node(names[0], context=context, start_parameter_services=False)
+    try:
+        namespace = probe.get_namespace()
+        wanted = [(probe.get_name(), namespace)] + [(n, namespace) for n in names[1:]]
+        start = time.monotonic()
+        while True:
+            graph = probe.get_node_names_and_namespaces()
+            taken = [f"{ns.rstrip('/')}/{n}" for i, (n, ns) in enumerate(wanted)
+                     if graph.count((n, ns)) > (1 if i == 0 else 0)]
+            if taken:
+                return taken
+            if time.monotonic() - start >= wait_s or (stop is not None and stop.requested):
+                return []
+            time.sleep(0.02)
+    finally:
+        probe.destroy_node()
+
+
+def name_taken_message(prog: str, taken: Sequence[str]) -> str:
+    domain = os.environ.get("ROS_DOMAIN_ID", "0")
+    return (f"{prog}: refused: a node named {', '.join(taken)} is already running on ROS domain "
+            f"{domain}; one writer per actuator: stop that one first (under another name, with "
+            "-r __node:=NAME, a second writer is still detected and the cell held in its safe state)")
+
+
 def run_node(make_node: Callable[[argparse.Namespace], object], *, prog: str, description: str,
              argv: Sequence[str] | None = None,
              add_arguments: Callable[[argparse.ArgumentParser], None] | None = None,
              executor_kind: str | None = None,
-             control_path: Callable[[object], bool] | None = None) -> int:
+             control_path: Callable[[object], bool] | None = None,
+             unique_name: str | None = None) -> int:
     """Parse arguments, start rclpy, spin the node until SIGINT/SIGTERM, shut down cleanly.
 
     ``make_node(args)`` builds the node (or a list of nodes, composed on one executor) after
@@ -371,7 +418,9 @@ def run_node(make_node: Callable[[argparse.Namespace], object], *, prog: str, de
     ``close()``; it is called on the way out whatever ended the spin.  Bad start-up
     parameters (ContractError) end the process with exit code 2 and a one-line reason.
     ``control_path(node)`` true: the node asks for SCHED_FIFO at CONTROL_PATH_RT_PRIORITY
-    unless $HAMMER_RT_PRIORITY says otherwise.
+    unless $HAMMER_RT_PRIORITY says otherwise.  ``unique_name``: the node's default name;
+    if a node of that name (after remapping) is already on the graph, the process ends
+    before creating its node, with exit code 3 and the reason.
     """
     args, argv = parse_args(prog, description, argv, add_arguments)
     try:
@@ -393,6 +442,13 @@ def run_node(make_node: Callable[[argparse.Namespace], object], *, prog: str, de
     nodes: list = []
     code = 0
     try:
+        if unique_name is not None:
+            taken = taken_node_names([unique_name], stop=stop)
+            if taken:
+                print(name_taken_message(prog, taken), file=sys.stderr)
+                return 3
+            if stop.requested:   # a signal during the check: never start
+                return 0
         try:
             made = make_node(args)
         except ContractError as err:
@@ -437,3 +493,26 @@ def attach_diagnostics(node, reports_fn: Callable[[], list], period_s: float = 1
 
     node.create_timer(period_s, publish_now)
     return publish_now
+
+
+def destroyed_if_init_fails(cls):
+    """Class decorator for a Node subclass: a constructor that raises (a refused parameter)
+    destroys the half-built node, so that it does not stay on the graph under its name for
+    the life of the process (where it would make the next node of that name a duplicate)."""
+    import functools
+
+    init = cls.__init__
+
+    @functools.wraps(init)
+    def __init__(self, *args, **kwargs):
+        try:
+            init(self, *args, **kwargs)
+        except BaseException:
+            try:
+                self.destroy_node()
+            except Exception:  # noqa: BLE001 - the base constructor itself failed: nothing to destroy
+                pass
+            raise
+
+    cls.__init__ = __init__
+    return cls

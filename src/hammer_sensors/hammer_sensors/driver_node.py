@@ -29,7 +29,7 @@ from hammer_msgs_py.names import Nodes, Topics
 from hammer_msgs_py.parameters import declare
 from hammer_msgs_py.params_sensor_driver import SENSOR_DRIVER_PARAMS, SOURCE_BAG
 from hammer_msgs_py.qos import SAMPLE_QOS
-from hammer_msgs_py.runtime import attach_diagnostics, run_node, sample_now_s
+from hammer_msgs_py.runtime import attach_diagnostics, destroyed_if_init_fails, run_node, sample_now_s
 from hammer_msgs_py.timeconv import stamped_s
 
 from .driver_core import CHANNELS, DriverCore, config_from_params
@@ -61,6 +61,7 @@ def classify_refusal(err: ContractError) -> tuple[str, str | None, float]:
     return "refused_value", None, value
 
 
+@destroyed_if_init_fails
 class SensorDriverNode(Node):
     """The driver node; ``state_sink``, when given, also receives every state it publishes,
     in-process and before the publish (the composed control stack's handover to its
@@ -224,7 +225,7 @@ def main(argv=None) -> int:
     return run_node(lambda args: SensorDriverNode(), prog="sensor_driver",
                     description="Sensor driver: A/D frames (topic or bag) -> calibrated, filtered "
                                 "/hammer/state with health on /diagnostics.",
-                    argv=argv, control_path=lambda node: True)
+                    argv=argv, control_path=lambda node: True, unique_name=Nodes.SENSOR_DRIVER)
 
 
 if __name__ == "__main__":

@@ -6,7 +6,8 @@ Signal faults (sensors, transport, hydraulics, the operator's actions) run in th
 graph on simulated time, so they are deterministic; process faults (kill, restart, a second
 writer) run with every node in its own process on the wall clock, as `ros2 run` starts them.
 The fuzzer's counts come from ``hammer_control.cell.fuzz.run_fuzz`` where that module
-exists, and the recorder's SIGKILL loss from ``recorder_sigkill_scenario`` below.
+exists, and the recorder's SIGKILL loss from ``recorder_sigkill_scenario`` below
+(hammer_sensors.bag.crash_check).
 """
 from __future__ import annotations
 
@@ -147,13 +148,25 @@ SCENARIOS = (
 )
 
 
-def recorder_sigkill_scenario() -> dict | None:
-    """The recorder killed with SIGKILL: ``{"recorder_sigkill_lost_s": seconds}``.
+RECORDER_KILL_AFTER_S = 3.0
+RECORDER_RATE_HZ = 1000.0
 
-    Added at merge with the crash-safe recorder (it measures the recorder's SIGKILL loss);
-    until then the campaign reports it as missing and the run as not passed.
-    """
-    return None
+
+def recorder_sigkill_scenario() -> dict | None:
+    """The recorder killed with SIGKILL while it records a 1 kHz publisher, then `reindex`
+    and every reader (hammer_sensors.bag.crash_check): ``{"recorder_sigkill_lost_s": s, ...}``
+    with what was published, recorded and who read the bag back; the loss is None (the
+    campaign not passed) when a step failed."""
+    from hammer_sensors.bag.crash_check import sigkill_loss
+
+    print(f"recorder: SIGKILL after {RECORDER_KILL_AFTER_S:g} s at {RECORDER_RATE_HZ:g} Hz, "
+          "reindex, read back ...", flush=True)
+    result = sigkill_loss(seconds=RECORDER_KILL_AFTER_S, rate_hz=RECORDER_RATE_HZ)
+    detail = {k: result.get(k) for k in ("published", "recorded", "lost", "reindexed",
+                                         "readable_by", "error")}
+    lost_s = None if result.get("error") else result.get("lost_s")
+    print(f"recorder: lost {lost_s} s ({detail})", flush=True)
+    return {"recorder_sigkill_lost_s": lost_s, "recorder_sigkill": detail}
 
 
 def fuzz_counts() -> dict | None:

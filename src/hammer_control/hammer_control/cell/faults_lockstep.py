@@ -26,6 +26,7 @@ from trajectory_msgs.msg import JointTrajectory
 from hammer_msgs_py import Topics
 from hammer_msgs_py.adapters import ControllerStatus, HammerState, PlantPressures, ReferenceTrajectory
 from hammer_msgs_py.errors import ContractError
+from hammer_msgs_py.params_plant_sim import PLANT_SIM_PARAMS
 from hammer_msgs_py.qos import JOY_QOS, REFERENCE_QOS, SAMPLE_QOS
 from hammer_msgs_py.runtime import close_nodes, make_executor, spin_until
 
@@ -33,6 +34,8 @@ from .client import CellClient
 from .experiments import ControllerSetup, experiment
 from .fault_injector import TransportFaultSettings, driver_remap_args, make_injector
 from .runner import build_graph
+
+NODE_LOCKSTEP_TIMEOUT_S = next(p.default for p in PLANT_SIM_PARAMS if p.name == "lockstep_timeout_s")
 
 SAMPLE_RATE_HZ = 250.0
 PERIOD_S = 1.0 / SAMPLE_RATE_HZ
@@ -110,7 +113,9 @@ class LockstepCell:
         self.executor = make_executor(self.context)
         self.nodes: list = []
         try:
-            overrides = {"seed": seed, **(plant or {})}
+            # The node's own lockstep timeout (0.5 s), not the cell's 10 s: in these scenarios
+            # samples go unanswered by design (a withheld state), and the plant must go on.
+            overrides = {"seed": seed, "lockstep_timeout_s": NODE_LOCKSTEP_TIMEOUT_S, **(plant or {})}
             self.nodes = build_graph(self.context, ControllerSetup("fuzzy_pid", "fuzzy_pid"),
                                      initial_ram_height_m=ram0_m, workpiece_height_m=workpiece_m,
                                      plant_overrides=overrides, clock_period_s=PERIOD_S,

@@ -117,3 +117,48 @@ def test_impossible_workpiece_heights_are_refused(height):
 def test_invalid_model_parameters_are_refused(field, value):
     with pytest.raises(RequestRefused):
         EnergyModelParams(**{field: value}).validate()
+
+
+def _moving_start_strike(return_s):
+    """Open loop on the plant: rise from rest at 0.3 m at full return current for
+    ``return_s``, then full strike current. The state at the strike command, the plant's
+    impact energy and its energy ledger from the command to the impact."""
+    from hammer_plant.model import HammerPlant
+
+    plant = HammerPlant(seed=0)
+    plant.reset(ram_height_m=0.3, workpiece_height_m=0.18)
+    t = 0.0
+    while t < return_s - 1e-9:
+        plant.step(-20.0, 0.001)
+        t += 0.001
+    # The pilot crosses the closed band on its way: the strike is commanded when it is there.
+    while plant.truth.servo_position_m < -0.0015:
+        plant.step(20.0, 0.001)
+    start, ledger0 = plant.truth, plant.ledger
+    while plant.truth.blow_count == 0:
+        plant.step(20.0, 0.001)
+    return start, ledger0, plant.last_impact
+
+
+@pytest.mark.parametrize("return_s", [0.06, 0.09, 0.12])
+def test_moving_start_energy_matches_the_plant_energy_ledger(return_s):
+    """Potential plus kinetic energy at the valve's opening, plus the oil's work: the
+    moving-start model against the plant's own impact energy, and the plant's ledger
+    balancing the same terms."""
+    start, ledger0, impact = _moving_start_strike(return_s)
+    v0 = start.ram_velocity_mps
+    assert v0 > 0.3  # a moving start: still rising when the strike edge opens
+    m, g = 760.0, 9.81
+    # The ledger: kinetic at impact = kinetic + potential at the start + oil work - friction.
+    ledger = impact.ledger
+    balance = (0.5 * m * v0 ** 2 + m * g * (start.ram_height_m - 0.18)
+               + ledger.hydraulic_work_on_ram_j - ledger0.hydraulic_work_on_ram_j
+               - (ledger.friction_loss_j - ledger0.friction_loss_j))
+    assert impact.blow_energy_j == pytest.approx(balance, rel=0.01)
+    moving = predict_blow(NOMINAL, start.ram_height_m, 0.18, 1.0, None, v0).energy_j
+    at_rest = predict_blow(NOMINAL, start.ram_height_m, 0.18, 1.0, None, 0.0).energy_j
+    # Within the uncalibrated model's 3 % (the nominal-model test) plus 2 % for the rising
+    # phase; the kinetic energy at the command counts (the calibration and the learning
+    # take out the model's bias).
+    assert moving == pytest.approx(impact.blow_energy_j, rel=0.05)
+    assert moving > at_rest

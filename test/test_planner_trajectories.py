@@ -8,9 +8,8 @@ import pytest
 from hammer_control.planner.errors import RequestRefused
 from hammer_control.planner.trajectories import (CycleLimits, Knot, MAX_BLOW_RATE_PER_MIN,
                                                  blow_cycle, check_blow_rate, cycle_busy_time_s,
-                                                 hermite, max_rate_per_min, move_duration_s,
-                                                 paper_profile, reference_cycle_time_s,
-                                                 return_trajectory, tracking_time_s)
+                                                 fast_return, hermite, max_rate_per_min,
+                                                 move_duration_s, paper_profile, return_trajectory)
 
 LIMITS = CycleLimits()
 
@@ -106,12 +105,12 @@ def test_strike_slot_waits_at_the_lift_height():
 
 
 def test_rate_above_paper_rate_is_refused():
-    with pytest.raises(RequestRefused, match="80 blows/min"):
+    with pytest.raises(RequestRefused, match=f"{MAX_BLOW_RATE_PER_MIN:g} blows/min"):
         check_blow_rate(MAX_BLOW_RATE_PER_MIN + 1, 0.1)
 
 
 def test_rate_above_cycle_capability_is_refused_with_the_achievable_rate():
-    busy = cycle_busy_time_s(0.95, 0.95, 0.18, 0.2, LIMITS, 0.95)
+    busy = cycle_busy_time_s(0.95, 0.18, 0.2, LIMITS)
     achievable = 60.0 / busy
     assert check_blow_rate(achievable * 0.95, busy) == pytest.approx(60.0 / (achievable * 0.95))
     assert achievable * 1.1 < MAX_BLOW_RATE_PER_MIN  # so the refusal below is the plant's
@@ -119,19 +118,24 @@ def test_rate_above_cycle_capability_is_refused_with_the_achievable_rate():
         check_blow_rate(achievable * 1.1, busy)
 
 
-def test_cycle_time_counts_the_closed_loop_tracking():
-    """Beyond the reference: none for short travel, growing with it, then a fixed allowance."""
-    assert tracking_time_s(0.0, LIMITS) == 0.0
-    assert tracking_time_s(LIMITS.tracking_onset_m, LIMITS) == 0.0
-    middle = 0.5 * (LIMITS.tracking_onset_m + LIMITS.tracking_full_m)
-    assert tracking_time_s(middle, LIMITS) == pytest.approx(0.5 * LIMITS.tracking_allowance_s)
-    assert tracking_time_s(LIMITS.tracking_full_m + 0.3, LIMITS) == pytest.approx(LIMITS.tracking_allowance_s)
-    reference = reference_cycle_time_s(0.6, 0.6, 0.18, 0.13, LIMITS, 0.6)
-    busy = cycle_busy_time_s(0.6, 0.6, 0.18, 0.13, LIMITS, 0.6)
-    assert busy == pytest.approx(reference + tracking_time_s(0.42, LIMITS))
-    assert max_rate_per_min(busy) <= 60.0 / busy and max_rate_per_min(0.5) == MAX_BLOW_RATE_PER_MIN
-    with pytest.raises(RequestRefused, match="tracking_full_m"):
-        replace(LIMITS, tracking_full_m=LIMITS.tracking_onset_m).validate()
+def test_fast_cycle_time_is_fall_dwell_return_and_allowance():
+    busy = cycle_busy_time_s(0.6, 0.18, 0.13, LIMITS)
+    ret = fast_return(0.18, 0.6 + LIMITS.approach_margin_m, LIMITS).duration_s
+    assert busy == pytest.approx(0.13 + LIMITS.contact_dwell_s + ret + LIMITS.cycle_allowance_s)
+    assert max_rate_per_min(busy) <= 60.0 / busy and max_rate_per_min(0.1) == MAX_BLOW_RATE_PER_MIN
+
+
+@pytest.mark.parametrize("end_m", [0.25, 0.45, 0.95])
+def test_fast_return_keeps_its_speed_and_accelerations(end_m):
+    """Accelerate, run, brake: continuous, within the limits, at rest at the end."""
+    trajectory = fast_return(0.18, end_m, LIMITS)
+    times, pos, vel = sampled(trajectory, 1e-4)
+    assert pos[0] == pytest.approx(0.18) and trajectory.sample(trajectory.duration_s)[0] == pytest.approx(end_m)
+    assert vel.max() <= LIMITS.return_speed_mps + 1e-9 and vel.min() >= -1e-9
+    accel = np.diff(vel) / np.diff(times)
+    assert accel.max() <= LIMITS.return_accel_mps2 * 1.01 and accel.min() >= -LIMITS.return_brake_mps2 * 1.01
+    assert np.all(np.diff(pos) >= -1e-12)
+    assert trajectory.knots[-1].velocity_mps == 0.0
 
 
 @pytest.mark.parametrize("rate", [float("nan"), float("inf"), -5.0, 0.0, "fast"])

@@ -40,7 +40,7 @@ from .safety import ARMED, ESTOP, STALE, SafetyStateMachine
 _CONFIG_FIELDS = tuple(f.name for f in fields(ControllerConfig))
 _SAFE_VALVE_PARAMS = ("valve_limit_ma", "strike_edge_closed_below_m", "pilot_reverse_speed_mps")
 _COUNTERS = ("states", "states_refused", "commands", "references_accepted",
-             "references_accepted_forging", "references_refused",
+             "references_accepted_forging", "references_accepted_blow", "references_refused",
              "references_refused_not_armed", "parameters_refused", "watchdog_trips", "estops",
              "arm_refused", "control_errors", "safe_reverse_commands", "watchdog_deferrals")
 
@@ -200,8 +200,11 @@ class ControllerNode(Node):
             t = state.sample_time_s
             try:
                 ref_m, ref_vel = self.reference.sample(t)
+                window = self.reference.window_at(t)
+                lead = self.reference.feedforward_velocity(t, window,
+                                                           self.core.config.blow_feedforward_lead_s)
                 current = self.core.step(ref_m, ref_vel, state.ram_position_m,
-                                         state.servo_position_m, self.reference.window_at(t))
+                                         state.servo_position_m, window, lead)
                 self.reference.advance(t)
             except (TrajectoryError, ValueError) as err:   # never expected; fail safe
                 self.safety.arm(False, now)
@@ -310,6 +313,8 @@ class ControllerNode(Node):
         self.report.count("references_accepted")
         if traj.window == ReferenceWindow.FORGING:
             self.report.count("references_accepted_forging")
+        elif traj.window == ReferenceWindow.BLOW:
+            self.report.count("references_accepted_blow")
 
     # ------------------------------------------------------------------ services
     def _hold_here(self):

@@ -25,7 +25,10 @@ The servo setpoint clamp is the valve window the active reference asks for
 (`ReferenceWindow`): servo_setpoint_limit_m while tracking (the metering notch: fine
 position control), forging_servo_setpoint_limit_m for a blow move (the whole strike
 window). `step(..., window=)` takes it every sample; the PID's output and anti-windup
-limits follow it.
+limits follow it. The blow-move window (`ReferenceWindow.BLOW`) has the forging clamp and
+adds the valve characteristic as feedforward: the spool opening the static characteristic
+gives for the reference speed (TC's lever map), so a planned fast lift or return is driven
+at the speed the valve gives and the PID corrects only the remainder.
 """
 
 import math
@@ -60,6 +63,12 @@ class ControllerConfig:
     # Spool setpoint limit (inside the +-30 mm servo stroke) and overlap compensation.
     servo_setpoint_limit_m: float = 0.0075          # tracking window
     forging_servo_setpoint_limit_m: float = 0.028   # forging window: the whole strike edge
+    # Blow-move window: the feedforward takes the reference speed this far ahead, the time
+    # the pilot (0.7 m/s at full current) and the slave spool need to reach a new opening.
+    blow_feedforward_lead_s: float = 0.03
+    # ... and asks the characteristic, on top, for the speed that closes the position error
+    # within this time (TC's dead-reckoned approach, here on the measured ram).
+    blow_approach_time_s: float = 0.05
     overlap_compensation_m: float = 0.0015
     overlap_smoothing_m: float = 0.0005
     # Inner servo loop: proportional, current clamp.
@@ -81,6 +90,8 @@ class ControllerConfig:
         "scale_kp": (0.0, 1e5), "scale_ki": (0.0, 1e5), "scale_kd": (0.0, 1e4),
         "servo_setpoint_limit_m": (1e-4, 0.030),
         "forging_servo_setpoint_limit_m": (1e-4, 0.030),
+        "blow_feedforward_lead_s": (0.0, 0.2),
+        "blow_approach_time_s": (0.004, 10.0),
         "overlap_compensation_m": (0.0, 0.01),
         "overlap_smoothing_m": (1e-5, 0.01),
         "servo_kp_ma_per_m": (0.0, 1e6),
@@ -153,7 +164,7 @@ class CascadeController:
         """The servo setpoint clamp of a valve window (raises ValueError for another)."""
         if window == ReferenceWindow.TRACKING:
             return self.config.servo_setpoint_limit_m
-        if window == ReferenceWindow.FORGING:
+        if window in (ReferenceWindow.FORGING, ReferenceWindow.BLOW):
             return self.config.forging_servo_setpoint_limit_m
         raise ValueError(f"valve window {window!r} not one of {list(ReferenceWindow.ALL)}")
 
@@ -248,11 +259,25 @@ class CascadeController:
             return -c.tc_overlap_m - v * c.tc_spool_per_speed_up_s
         return 0.0
 
-    def step(self, ref_m, ref_vel_mps, ram_m, servo_m, window=ReferenceWindow.TRACKING):
+    def feedforward_spool_m(self, ref_vel_mps):
+        """Spool opening beyond the overlap that the valve characteristic gives for a ram
+        speed (strike side positive for a downward speed); the overlap itself is added by
+        the overlap compensation."""
+        c = self.config
+        if ref_vel_mps < 0.0:
+            return -ref_vel_mps * c.tc_spool_per_speed_down_s
+        return -ref_vel_mps * c.tc_spool_per_speed_up_s
+
+    def step(self, ref_m, ref_vel_mps, ram_m, servo_m, window=ReferenceWindow.TRACKING,
+             feedforward_vel_mps=None):
         """One control period; returns the valve current (mA).
 
-        window: the active reference's valve window (ReferenceWindow.TRACKING or
-        FORGING); it sets the servo setpoint clamp and the PID's limits for this sample.
+        window: the active reference's valve window (ReferenceWindow.TRACKING, FORGING or
+        BLOW); it sets the servo setpoint clamp and the PID's limits for this sample, and
+        BLOW adds the valve characteristic's feedforward (PID modes) of
+        feedforward_vel_mps: the reference speed `blow_feedforward_lead_s` ahead, which the
+        caller samples (the pilot and the main spool need that long to get there); without
+        it, of ref_vel_mps.
         """
         c = self.config
         out = self.out
@@ -292,6 +317,11 @@ class CascadeController:
                 self._bump_from = None
             u = self.pid.step(error, d_kp, d_ki, d_kd)
             sp = -u * c.pid_output_unit_m
+            if window == ReferenceWindow.BLOW:
+                # The speed the valve characteristic is asked for: the reference's (ahead by
+                # the valve's lag) plus the position error closed within blow_approach_time_s.
+                speed = ref_vel_mps if feedforward_vel_mps is None else feedforward_vel_mps
+                sp += self.feedforward_spool_m(speed + error / c.blow_approach_time_s)
             sp = self._compensate(sp)
             gains = self.pid.last_gains
         sp = min(max(sp, -lim), lim)

@@ -200,6 +200,13 @@ class ReferenceGenerator:
         seg = self._segment_at(t_s)
         return seg.window if seg.start_s <= t_s else ReferenceWindow.TRACKING
 
+    def feedforward_velocity(self, t_s, window, lead_s):
+        """The reference speed ``lead_s`` after t_s for the blow-move window's feedforward
+        (None in any other window: no feedforward)."""
+        if window != ReferenceWindow.BLOW:
+            return None
+        return self.sample(t_s + lead_s)[1]
+
     def advance(self, now_s):
         """Forget segments that can no longer be sampled (call once per sample)."""
         self._prune(now_s)

@@ -382,8 +382,9 @@ class ReferenceTrajectory:
     convention).  ``times_s`` are strictly increasing offsets from the start.  No points
     means "hold where you are".  Velocities are either given for every point or for none.
     ``window`` is the ``header.frame_id``: the valve window the controller may use while
-    this trajectory is active (``ReferenceWindow.TRACKING`` = "", the default, or
-    ``ReferenceWindow.FORGING`` for a blow move).
+    this trajectory is active (``ReferenceWindow.TRACKING`` = "", the default,
+    ``ReferenceWindow.FORGING`` for a blow move, ``ReferenceWindow.BLOW`` for a blow move
+    with the valve characteristic as feedforward).
     """
 
     start_time_s: float

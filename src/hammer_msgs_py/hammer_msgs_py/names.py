@@ -46,14 +46,17 @@ class ReferenceWindow:
 
     TRACKING (the empty frame id, what every plain JointTrajectory has): the controller
     clamps the servo setpoint to ``servo_setpoint_limit_m`` (position control). FORGING:
-    the whole strike window, ``forging_servo_setpoint_limit_m``, for a blow move. The
+    the whole strike window, ``forging_servo_setpoint_limit_m``, for a blow move. BLOW: the
+    same whole window plus the valve characteristic as feedforward of the reference speed,
+    for the planner's fast lifts and returns (planned at the speeds the valve gives). The
     window holds while that trajectory is the active one.
     """
 
     TRACKING = ""
     FORGING = "forging"
-    ALL = (TRACKING, FORGING)
-    NAMES = {TRACKING: "tracking", FORGING: "forging"}  # as /diagnostics reports them
+    BLOW = "blow"
+    ALL = (TRACKING, FORGING, BLOW)
+    NAMES = {TRACKING: "tracking", FORGING: "forging", BLOW: "blow"}  # as /diagnostics reports them
 
 
 class Topics:

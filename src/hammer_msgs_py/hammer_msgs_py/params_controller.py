@@ -43,6 +43,13 @@ CONTROLLER_PARAMS = register(Nodes.CONTROLLER, (
               "servo setpoint clamp while a reference with header.frame_id 'forging' is active: "
               "the whole strike window a blow needs; >= servo_setpoint_limit_m", "m",
               min=1e-4, max=SERVO_STROKE_M),
+    ParamSpec("blow_feedforward_lead_s", 0.03,
+              "while a reference with header.frame_id 'blow' is active, the valve characteristic's "
+              "feedforward takes the reference speed this far ahead (the pilot's and main spool's lag)",
+              "s", min=0.0, max=0.2),
+    ParamSpec("blow_approach_time_s", 0.05,
+              "blow-move window: the feedforward also asks for the speed that closes the position "
+              "error within this time", "s", min=0.004, max=10.0),
     ParamSpec("overlap_compensation_m", 0.0015, "inverse of the main valve's closed band", "m",
               min=0.0, max=0.01),
     ParamSpec("overlap_smoothing_m", 0.0005, "band around zero where the compensation is linear", "m",

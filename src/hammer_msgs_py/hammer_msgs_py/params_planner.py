@@ -13,7 +13,10 @@ from .names import Nodes, RAM_HEIGHT_MAX_M
 from .parameters import ParamSpec, register
 
 PLANNER_PROGRAMS = ("single", "continuous", "forge_to_pass", "pass_schedule")
-MAX_BLOW_RATE_PER_MIN = 80.0  # the hand-operated hammer's rate the paper cites
+# A ceiling on the parameter, above any hammer of this class (production hammers of the
+# stroke class are rated 75-90/min); what the closed loop keeps at an energy is checked
+# against its cycle (docs/PLANNER.md).
+MAX_BLOW_RATE_PER_MIN = 150.0
 
 
 def _positive(value):
@@ -53,16 +56,16 @@ PLANNER_PARAMS = register(Nodes.PLANNER, (
               min=0.1, max=100.0),
     ParamSpec("strike_depth_m", 0.03, "strike reference end below the workpiece top", "m",
               min=0.0, max=0.2),
-    ParamSpec("tracking_allowance_s", 1.2,
-              "blow-rate check: closed-loop time per cycle beyond the reference (tracking lag, "
-              "rest at the lift height), reached at tracking_full_m of lift and return travel", "s",
+    ParamSpec("return_speed_mps", 3.0,
+              "running speed of the fast return between blows (blow-move window)", "m/s",
+              min=0.1, max=5.0),
+    ParamSpec("return_brake_mps2", 20.0,
+              "braking of the fast return onto the lift height the energy needs", "m/s^2",
+              min=1.0, max=200.0),
+    ParamSpec("cycle_allowance_s", 0.18,
+              "blow-rate check: closed-loop time per cycle beyond the fall, the dwell and the "
+              "return's reference (valve reversals, the ram's lag behind the braking)", "s",
               min=0.0, max=5.0),
-    ParamSpec("tracking_onset_m", 0.09,
-              "blow-rate check: lift and return travel up to which the loop needs no extra time", "m",
-              min=0.0, max=2.0),
-    ParamSpec("tracking_full_m", 0.40,
-              "blow-rate check: lift and return travel from which the loop needs tracking_allowance_s", "m",
-              min=0.001, max=3.0),
     ParamSpec("controller_status_timeout_s", 0.1,
               "a program starts and runs only while the controller's status says armed and lags "
               "the newest state by at most this (sample clock)", "s", min=0.004, max=5.0),

@@ -12,7 +12,6 @@ from dataclasses import dataclass, field
 
 from hammer_control.controllers import CascadeController, ControllerConfig
 from hammer_control.reference import ReferenceGenerator, TrajectoryPoint
-from hammer_msgs_py.names import ReferenceWindow
 from hammer_plant.model import HammerPlant
 from hammer_plant.params import PlantParams
 
@@ -80,9 +79,9 @@ class ClosedLoop:
         times, positions, velocities = trajectory.trajectory.arrays()
         points = [TrajectoryPoint(t, p, v) for t, p, v in zip(times, positions, velocities)]
         now = self.plant.truth.time_s
-        # Every program trajectory asks for the full valve window, as the planner node's do.
+        # The trajectory's own valve window, as the planner node sends it.
         self.reference.set_trajectory(trajectory.start_time_s, points, now, self._state[0],
-                                      window=ReferenceWindow.FORGING)
+                                      window=trajectory.window)
 
     def step(self) -> None:
         truth = self.plant.truth
@@ -90,7 +89,9 @@ class ClosedLoop:
         ref, ref_vel = self.reference.sample(now)
         self.reference.advance(now)
         ram_m, _, servo_m = self._state
-        current = self.controller.step(ref, ref_vel, ram_m, servo_m, self.reference.window_at(now))
+        window = self.reference.window_at(now)
+        lead = self.reference.feedforward_velocity(now, window, self.controller.config.blow_feedforward_lead_s)
+        current = self.controller.step(ref, ref_vel, ram_m, servo_m, window, lead)
         self.plant.step(current, SAMPLE_PERIOD_S)
         self._measure()
         after = self.plant.truth

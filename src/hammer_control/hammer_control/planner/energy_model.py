@@ -108,8 +108,17 @@ def _hydraulic_force_n(p: EnergyModelParams, velocity_mps: float, opening_m: flo
 # cache takes a blow's planning from tens of milliseconds to a few.
 @functools.lru_cache(maxsize=8192)
 def predict_blow(params: EnergyModelParams, lift_height_m: float, workpiece_height_m: float,
-                 opening_fraction: float = 1.0, supply_pressure_pa: float | None = None) -> BlowPrediction:
-    """Integrate the downstroke from rest at ``lift_height_m`` to contact (RK4, fixed step)."""
+                 opening_fraction: float = 1.0, supply_pressure_pa: float | None = None,
+                 start_velocity_mps: float = 0.0) -> BlowPrediction:
+    """Integrate the downstroke from ``lift_height_m`` to contact (RK4, fixed step).
+
+    Moving start: ``start_velocity_mps`` (up positive) is the ram's speed at the strike
+    command.  While the ram still rises, the upper chamber cannot take oil from the
+    accumulator (the closed valve traps it, the strike edge lets it flow back), so the oil
+    pushes it down with at least the supply pressure: the force law with p1 = p_s.  So
+    the impact energy follows from the potential and kinetic energy at the command; at
+    rest this is the paper's downstroke.
+    """
     drop_m = lift_height_m - workpiece_height_m
     if drop_m <= 0.0:
         return BlowPrediction(0.0, 0.0, 0.0, 0.0, 0.0)
@@ -126,12 +135,15 @@ def predict_blow(params: EnergyModelParams, lift_height_m: float, workpiece_heig
         opening = min(max(spool_m, 0.0), target_open_m)
         # The accumulator feeds the net displaced volume; its gas expands polytropically.
         supply = supply0 * (gas0 / (gas0 + net_area * fallen)) ** n_poly
+        if v < 0.0:  # still rising (a moving start): p1 at least the supply pressure
+            hyd = params.mechanical_efficiency * supply * net_area
+            return (hyd + weight) / mass, hyd
         hyd = _hydraulic_force_n(params, v, opening, supply)
         if opening <= 0.0:
             return 0.0, 0.0  # held by the closed valve until the overlap is crossed
         return (hyd + weight) / mass, hyd
 
-    t, fallen, v, work = 0.0, 0.0, 0.0, 0.0
+    t, fallen, v, work = 0.0, 0.0, -float(start_velocity_mps), 0.0
     h = INTEGRATION_STEP_S
     while t < MAX_FALL_TIME_S:
         a1, f1 = accel(t, fallen, v)
@@ -153,9 +165,17 @@ def predict_blow(params: EnergyModelParams, lift_height_m: float, workpiece_heig
         fallen += dx
         v += dv
         t += h
-        if v < 0.0:
+        if v < 0.0 and fallen > 0.0:
             break  # the oil holds the ram up: this blow never lands
     return BlowPrediction(0.0, 0.0, t, work, weight * fallen)
+
+
+def rising_brake_mps2(params: EnergyModelParams, supply_pressure_pa: float | None = None) -> float:
+    """Deceleration of a rising ram once the strike is commanded: the oil at the supply
+    pressure on the net area and the weight (the moving start's rising phase)."""
+    supply = params.supply_pressure_pa if supply_pressure_pa is None else supply_pressure_pa
+    weight = params.ram_mass_kg * params.gravity_mps2
+    return (params.mechanical_efficiency * supply * params.net_area_m2 + weight) / params.ram_mass_kg
 
 
 @dataclass(frozen=True)

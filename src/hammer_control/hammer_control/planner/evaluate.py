@@ -18,8 +18,10 @@ separate what the measurement costs.
    the error is the plant's free workpiece height against the target:
    ``pass_height_error_mm`` (the worse of the two);
 4. the pass schedule example (config/pass_schedule_example.yaml);
-5. blow rate: continuous blows at 20, 40 and 80 % at the fastest rate the planner accepts,
-   requested against achieved, and a request 5 % faster, which must be refused.
+5. blow rate: continuous blows at 20, 40, 60, 80 and 100 % at the fastest rate the
+   planner accepts (the fast cycle: docs/PLANNER.md), requested against achieved, the
+   energy's MAE and sigma after three learning blows, the plant's open-loop limit
+   (``open_loop_limit``) beside it, and a request 5 % faster, which must be refused.
 
 Writes ``planner.json`` and ``planner.md`` into ``--out``.
 """
@@ -110,36 +112,86 @@ def max_rate_per_min(config: PlannerConfig, energy_j: float) -> float:
     return fastest_rate_per_min(config, energy_j, BILLET_HEIGHT_M)
 
 
-RATE_LEVELS = (0.2, 0.4, 0.8)  # fractions of the maximum blow energy
+RATE_LEVELS = LEVELS  # fractions of the maximum blow energy
+RATE_BLOWS = 8
 REFUSED_RATE_FACTOR = 1.05  # the refused request: this much above the fastest accepted rate
+OPEN_LOOP_FILE = REPO / "config" / "open_loop_limit.json"
 
 
-def blow_rate(config: PlannerConfig, plant: PlantParams, levels=RATE_LEVELS, blows: int = 8) -> list[dict]:
-    """Requested against achieved rate of continuous blows at the fastest rate the planner accepts.
+def evaluation_energies_j(levels=RATE_LEVELS) -> list[float]:
+    """The blow-rate table's energies: the fractions of the maximum of the model
+    commissioned with the sensor chain, as the evaluation's."""
+    global MEASURED
+    saved, MEASURED = MEASURED, True
+    try:
+        config, _ = commission(PlannerConfig(), PlantParams())
+    finally:
+        MEASURED = saved
+    top = config.max_energy_j(BILLET_HEIGHT_M)
+    return [fraction * top * 0.999 for fraction in levels]
 
-    The achieved rate is the mean interval after the first; a request
-    ``REFUSED_RATE_FACTOR`` above the fastest accepted one is refused, with its reason.
+
+def open_loop_per_min(energies_j: list[float]) -> list[float]:
+    """The plant's open-loop limit at each energy: from ``config/open_loop_limit.json``
+    (``python -m hammer_control.planner.open_loop_limit``) where it holds these energies,
+    else searched again (a few seconds per energy)."""
+    from .open_loop_limit import limits
+
+    stored = {}
+    if OPEN_LOOP_FILE.exists():
+        try:
+            stored = {round(row["energy_j"]): row["open_loop_per_min"]
+                      for row in json.loads(OPEN_LOOP_FILE.read_text())["rows"]}
+        except (ValueError, KeyError, TypeError):
+            stored = {}
+    missing = [e for e in energies_j if round(e) not in stored]
+    if missing:
+        stored.update({round(row["energy_j"]): row["open_loop_per_min"] for row in limits(missing)})
+    return [stored[round(e)] for e in energies_j]
+
+
+def blow_rate(config: PlannerConfig, plant: PlantParams, levels=RATE_LEVELS, blows: int = RATE_BLOWS,
+              learning: int = LEARNING_BLOWS) -> list[dict]:
+    """Continuous blows at the fastest rate the planner accepts, one run per energy.
+
+    ``achieved_per_min``: the mean interval after the first blow; ``energy_mae_pct`` and
+    ``energy_sigma_pct``: the plant's impact energy of the blows after ``learning``
+    learning blows, against the request (sigma: the standard deviation of the delivered
+    energy, in % of the request); ``open_loop_per_min``: the plant's own limit
+    (``open_loop_limit``).  A request ``REFUSED_RATE_FACTOR`` faster must be refused,
+    naming the fastest accepted rate.
     """
     top = config.max_energy_j(BILLET_HEIGHT_M)
+    energies = [fraction * top * 0.999 for fraction in levels]
+    open_loop = open_loop_per_min(energies)
     rows = []
-    for fraction in levels:
-        energy = fraction * top * 0.999
+    for fraction, energy, limit in zip(levels, energies, open_loop):
         rate = max_rate_per_min(config, energy)
         loop = ClosedLoop(plant, ram_height_m=START_HEIGHT_M, workpiece_height_m=BILLET_HEIGHT_M, measured=MEASURED)
         program = BlowProgram(config, ContinuousBlows(energy, rate, blows), BILLET_HEIGHT_M)
         result = run_program(loop, program, max_time_s=60.0)
         times = [o.record.time_s for o in result.outcomes]
         interval = (times[-1] - times[1]) / (len(times) - 2)
+        delivered = [o.true_energy_j for o in result.outcomes[learning:]]
+        errors = [100.0 * (e - energy) / energy for e in delivered]
+        mean = sum(delivered) / len(delivered)
+        sigma = math.sqrt(sum((e - mean) ** 2 for e in delivered) / (len(delivered) - 1))
         refused_rate = round(rate * REFUSED_RATE_FACTOR, 1)
         try:
             BlowProgram(config, ContinuousBlows(energy, refused_rate, blows), BILLET_HEIGHT_M).start(loop.sample())
             refusal = ""
         except RequestRefused as err:
             refusal = err.reason
-        rows.append({"level_pct": 100.0 * fraction, "requested_rate_per_min": rate,
-                     "achieved_rate_per_min": 60.0 / interval,
+        rows.append({"energy_pct": 100.0 * fraction, "energy_j": energy,
+                     "fastest_accepted_per_min": rate, "achieved_per_min": 60.0 / interval,
                      "achieved_error_pct": 100.0 * (60.0 / interval - rate) / rate,
+                     "energy_mae_pct": sum(abs(x) for x in errors) / len(errors),
+                     "energy_sigma_pct": 100.0 * sigma / energy,
+                     "open_loop_per_min": limit,
+                     "fraction_of_open_loop": rate / limit if limit > 0 else 0.0,
                      "late_strikes": program.late_strikes, "blows": len(times),
+                     "strike_velocity_mps": [o.record.strike_velocity_mps for o in result.outcomes],
+                     "error_pct": [100.0 * (o.true_energy_j - energy) / energy for o in result.outcomes],
                      "refused_rate_per_min": refused_rate, "refusal": refusal})
     return rows
 
@@ -176,6 +228,30 @@ def pass_schedule(config: PlannerConfig, plant: PlantParams, path: Path) -> dict
             "blows": len(result.outcomes), "outcome": program.message, "finished": result.finished}
 
 
+BLOW_RATE_TARGETS = {20: 100.0, 80: 80.0, 100: 70.0}  # blows/min the issue asks for
+
+
+def blow_rate_markdown(rows: list[dict]) -> str:
+    """The blow-rate table (planner.md, docs/PLANNER.md)."""
+    lines = [f"Continuous blows at the fastest accepted rate ({RATE_BLOWS} blows; achieved = mean interval "
+             f"after the first; energy MAE and sigma of blows {LEARNING_BLOWS + 1}-{RATE_BLOWS}, sigma = "
+             "standard deviation of the delivered energy in % of the request; open loop = the plant's "
+             "shortest top-to-top cycle, `python -m hammer_control.planner.open_loop_limit`):", "",
+             "| energy (% of max) | fastest accepted (1/min) | target | achieved (1/min) | energy MAE (%) "
+             "| energy sigma (%) | open loop (1/min) | accepted / open loop | late strikes | 5 % faster |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for row in rows:
+        target = BLOW_RATE_TARGETS.get(round(row["energy_pct"]))
+        lines.append(
+            f"| {row['energy_pct']:.0f} | {row['fastest_accepted_per_min']:.1f} | "
+            f"{f'>= {target:.0f}' if target else ''} | {row['achieved_per_min']:.1f} "
+            f"({row['achieved_error_pct']:+.1f} %) | {row['energy_mae_pct']:.2f} | {row['energy_sigma_pct']:.2f} | "
+            f"{row['open_loop_per_min']:.1f} | {row['fraction_of_open_loop']:.2f} | "
+            f"{row['late_strikes']} of {row['blows']} | {row['refused_rate_per_min']:.1f}: "
+            f"{'refused' if row['refusal'] else 'accepted'} |")
+    return "\n".join(lines)
+
+
 def summary_markdown(report: dict) -> str:
     e, c = report["energy"], report["commissioning"]
     lines = [
@@ -208,13 +284,7 @@ def summary_markdown(report: dict) -> str:
         lines.append(f"| {name} | {run['final_height_m'] * 1e3:.3f} | {run['error_mm']:+.3f} | {run['blows']} | "
                      f"{run['outcome']} |")
     if "blow_rate" in report:
-        lines += ["", "| continuous blows (% of max) | requested = fastest accepted (1/min) | achieved (1/min) "
-                  "| late strikes | refused request (1/min): reason |", "|---|---|---|---|---|"]
-        for row in report["blow_rate"]:
-            lines.append(f"| {row['level_pct']:.0f} | {row['requested_rate_per_min']:.1f} | "
-                         f"{row['achieved_rate_per_min']:.1f} ({row['achieved_error_pct']:+.1f} %) | "
-                         f"{row['late_strikes']} of {row['blows']} | {row['refused_rate_per_min']:.1f}: "
-                         f"{row['refusal'] or 'accepted'} |")
+        lines += ["", blow_rate_markdown(report["blow_rate"])]
     if "truth_state" in report:
         t = report["truth_state"]
         lines += ["", f"With the plant's true ram state instead of the sensor chain: energy_mae_pct "

@@ -23,7 +23,7 @@ from trajectory_msgs.msg import JointTrajectory
 from hammer_msgs_py.adapters import BlowReport, ControllerStatus, HammerState, ReferenceTrajectory
 from hammer_msgs_py.diagnostics import OK, WARN, DiagnosticReport
 from hammer_msgs_py.errors import ContractError
-from hammer_msgs_py.names import Nodes, ReferenceWindow, Services, Topics
+from hammer_msgs_py.names import Nodes, Services, Topics
 from hammer_msgs_py.parameters import declare
 from hammer_msgs_py.params_planner import PLANNER_PARAMS
 from hammer_msgs_py.qos import EVENT_QOS, REFERENCE_QOS, SAMPLE_QOS
@@ -156,9 +156,10 @@ class PlannerNode(Node):
         if event.trajectory is not None:
             times, positions, velocities = event.trajectory.trajectory.arrays()
             try:
-                # Every cycle, strike and return takes the full valve window (docs/CONTROL.md).
+                # Every program move takes the full valve window; fast returns also the
+                # valve characteristic's feedforward (docs/CONTROL.md).
                 msg = ReferenceTrajectory(event.trajectory.start_time_s, times, positions, velocities,
-                                          window=ReferenceWindow.FORGING).to_msg()
+                                          window=event.trajectory.window).to_msg()
             except ContractError as err:
                 self._refuse("publish_errors", f"reference not published: {err}")
             else:

@@ -18,18 +18,19 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, replace
 
-from hammer_msgs_py.names import clamp_to_ram_range
+from hammer_msgs_py.names import ReferenceWindow, clamp_to_ram_range
 
 from .blow_detector import BlowDetector, DetectedBlow, DetectorSettings
 from .energy_model import (EnergyModelParams, StrikeLimits, StrikeSetpoint, invert_energy,
-                           max_energy_j, min_energy_j)
+                           max_energy_j, min_energy_j, predict_blow, rising_brake_mps2)
 from .errors import RequestRefused, require_finite, require_range
 from .learning import DeformationLearner, EnergyLearner, LiftOffsetLearner
 from .trajectories import (CycleLimits, RamTrajectory, blow_cycle, check_blow_rate,
-                           cycle_busy_time_s, hold_trajectory, return_trajectory)
+                           cycle_busy_time_s, fast_return, hold_trajectory, return_trajectory)
 
 RETURN_SETTLE_S = 0.05  # after a return's reference ends, let the ram come to rest
 CONTACT_HOLD_DEPTH_M = 0.02  # after an impact the reference holds this far below the old top
+FAST_CONTACT_HOLD_DEPTH_M = 0.003  # ... in the fast cycle, this far below where the ram landed
 RETURN_BAND_M = 0.01  # the program ends when the ram is this close to its rest height
 RETURN_TIMEOUT_S = 3.0  # ... or this long after the return's reference ended
 SETTLE_CHECK_LEAD_S = 0.012  # check the ram is at rest this long before the strike
@@ -45,6 +46,17 @@ FINISH_AIM_FRACTION = 0.25
 MAX_INEFFECTIVE_BLOWS = 3  # blows in a row that leave no mark end a pass
 MAX_WAIT_FOR_REST_S = 2.0  # then strike anyway: the learning absorbs a repeatable offset
 MIN_CLEARANCE_M = 0.02  # a program never parks the ram closer than this above the workpiece
+FULL_OPENING = 0.999  # a setpoint at least this open strikes from the fast cycle
+# The fast cycle strikes while the ram still rises, as soon as its state (height and speed)
+# gives the commanded energy; never before it is within this fraction of it (the energy of
+# the sample before the crossing may be nearer than the one after: the nearer one is taken).
+STRIKE_ENERGY_TOLERANCE = 0.01
+APPROACH_SCREEN_M = 0.01  # the model is asked only once the ram is this close to the lift height
+APPROACH_TIMEOUT_S = 0.15  # after the return's reference ends, then wait for rest as a first blow does
+SAMPLE_PERIOD_S = 0.004
+LATE_STRIKE_S = 0.008  # a strike more than two samples behind its slot is late
+FIRST_APPROACH_LAG_S = 0.03  # the ram behind the return's reference, before one is learned
+APPROACH_LEARNING_GAIN = 0.5  # the return's start is moved by this share of each blow's timing error
 
 
 @dataclass(frozen=True)
@@ -58,11 +70,18 @@ class StateSample:
         """The measured position as a reference may carry it: within the contract's range."""
         return clamp_to_ram_range(self.ram_position_m)
 
+    @property
+    def clamped_velocity_mps(self) -> float:
+        return self.ram_velocity_mps if math.isfinite(self.ram_velocity_mps) else 0.0
+
 
 @dataclass(frozen=True)
 class TimedTrajectory:
     start_time_s: float  # absolute (the sample clock)
     trajectory: RamTrajectory
+    # The controller's valve window while it runs (docs/CONTROL.md): the whole window for
+    # every program move; BLOW adds the valve characteristic's feedforward (fast returns).
+    window: str = ReferenceWindow.FORGING
 
 
 @dataclass(frozen=True)
@@ -78,6 +97,9 @@ class BlowRecord:
     model_energy_j: float  # the calibrated model's prediction for the lift the request needed
     commanded_lift_m: float = 0.0
     pass_index: int = 0
+    strike_velocity_mps: float = 0.0  # measured ram speed at the strike command (up positive)
+    strike_time_s: float = 0.0
+    command_energy_j: float = 0.0  # the model energy the strike was commanded for
 
 
 @dataclass(frozen=True)
@@ -117,11 +139,10 @@ class PlannerConfig:
 
 
 def continuous_busy_time_s(setpoint: StrikeSetpoint, cycle: CycleLimits) -> float:
-    """The closed loop's shortest cycle for continuous blows from ``setpoint``: each blow
-    lifts from and returns to the setpoint's lift height (``cycle_busy_time_s``)."""
-    lift = setpoint.lift_height_m
-    return cycle_busy_time_s(lift, lift, setpoint.workpiece_height_m, setpoint.prediction.fall_time_s,
-                             cycle, lift)
+    """The closed loop's shortest cycle for continuous blows from ``setpoint``: the fast
+    cycle from the workpiece back to the setpoint's lift height (``cycle_busy_time_s``)."""
+    return cycle_busy_time_s(setpoint.lift_height_m, setpoint.workpiece_height_m,
+                             setpoint.prediction.fall_time_s, cycle)
 
 
 # ---------------------------------------------------------------- energy policies
@@ -374,6 +395,17 @@ class BlowProgram:
         self.strike_delays = 0
         self.late_strikes = 0
         self.message = ""
+        # Fast cycle: the return's start, its reference end, the commanded (model) energy,
+        # the last model energy seen on the approach, the strike's state, the learned time
+        # from the return's start to the strike.
+        self._approach_start_s = 0.0
+        self._approach_end_s = 0.0
+        self._command_energy_j = 0.0
+        self._last_approach_energy_j: float | None = None
+        self._strike_velocity_mps = 0.0
+        self._strike_time_s = 0.0
+        self._fast_strike = False
+        self._approach_time_s: float | None = None
 
     # -- planning
 
@@ -408,6 +440,7 @@ class BlowProgram:
         self._requested_j, self._setpoint = requested, setpoint
         self._commanded_lift_m = self._command_lift_m(setpoint)
         self._strike_height_m = None
+        self._fast_strike = False
         self._settling = False
         self._settle_checked = False
         self._waiting_since = None
@@ -459,6 +492,8 @@ class BlowProgram:
     def stop(self, sample: StateSample) -> ProgramEvent:
         """End after a safe return: a strike under way lands first, then the ram goes up."""
         self._stop_requested = True
+        if self.phase == "approach":
+            return self._return_to_rest(sample, "stopped before the strike")
         waiting = self._waiting_since is not None
         if self.phase == "cycle" and (waiting or sample.time_s < self._cycle_start_s + self._cycle.strike_start_s):
             return self._return_to_rest(sample, "stopped before the strike")
@@ -476,6 +511,8 @@ class BlowProgram:
     def update(self, sample: StateSample) -> ProgramEvent:
         if self.phase == "cycle":
             return self._during_cycle(sample)
+        if self.phase == "approach":
+            return self._during_approach(sample)
         if self.phase == "returning" and sample.time_s >= self._phase_end_s:
             if self._next is None or self._stop_requested:
                 arrived = abs(sample.ram_position_m - self._reference_end_m) < RETURN_BAND_M
@@ -506,6 +543,8 @@ class BlowProgram:
         if elapsed >= self._cycle.strike_start_s:
             if self._strike_height_m is None:
                 self._strike_height_m = sample.ram_position_m
+                self._strike_velocity_mps = sample.clamped_velocity_mps
+                self._strike_time_s = sample.time_s
             detected = self.detector.update(sample.time_s, sample.ram_position_m, sample.ram_velocity_mps)
         if detected is not None:
             return self._after_blow(sample, detected)
@@ -516,8 +555,16 @@ class BlowProgram:
             # The hold is below the old workpiece top by more than a blow can remove, so the
             # ram stays pressed on the workpiece, never lifted off by a lagging measurement.
             hold_m = max(min(self.detector.lowest_m, self.workpiece_height_m - CONTACT_HOLD_DEPTH_M), 0.0)
+            window = ReferenceWindow.FORGING
+            if self._setpoint.opening_fraction >= FULL_OPENING:
+                # A full-opening blow (the fast cycle's) presses only a little below where the ram landed: the pilot
+                # then rests near the closed band, not at the strike end of its stroke, and
+                # the return that follows starts at once; the blow-move window lets the
+                # feedforward open the return edge as the return's reference begins.
+                hold_m = max(self.detector.lowest_m - FAST_CONTACT_HOLD_DEPTH_M, 0.0)
+                window = ReferenceWindow.BLOW
             hold = hold_trajectory(hold_m, self.config.detector.contact_window_s)
-            return ProgramEvent(trajectory=TimedTrajectory(sample.time_s, hold))
+            return ProgramEvent(trajectory=TimedTrajectory(sample.time_s, hold, window))
         if elapsed > self._cycle.return_start_s and not self._settling:
             # No impact seen: the cycle's own return is already lifting the ram; end safely.
             self.missed_blows += 1
@@ -572,24 +619,34 @@ class BlowProgram:
         self._last_strike_s = sample.time_s + cycle.strike_start_s
         self.late_strikes += 1 if self._period_s is not None else 0
         self._settle_checked = True
+        self._fast_strike = False
         return ProgramEvent(trajectory=TimedTrajectory(sample.time_s, cycle.trajectory))
 
     def _after_blow(self, sample: StateSample, detected: DetectedBlow) -> ProgramEvent:
         setpoint = self._setpoint
         start = self._strike_height_m if self._strike_height_m is not None else self._commanded_lift_m
-        # The model's energy for the lift the request wanted: whatever made the blow differ
-        # (model error, a strike from a little above or below) is what the ratio corrects.
-        model = setpoint.prediction.energy_j
         before = self.workpiece_height_m
+        if self._fast_strike:
+            # The model's energy for the state the strike began from (a moving start): what
+            # made the blow differ is the model's error, which the ratio corrects.
+            model = predict_blow(self.config.model, start, before, 1.0, self.config.supply_pressure_pa,
+                                 self._strike_velocity_mps).energy_j
+        else:
+            # The model's energy for the lift the request wanted: whatever made the blow differ
+            # (model error, a strike from a little above or below) is what the ratio corrects.
+            model = setpoint.prediction.energy_j
         after = min(max(detected.workpiece_height_m, 1e-3), before)
         record = BlowRecord(len(self.blows), detected.impact_time_s, self._requested_j,
                             detected.energy_j, start, detected.impact_velocity_mps,
-                            after, before, model, self._commanded_lift_m, self.policy.pass_index)
+                            after, before, model, self._commanded_lift_m, self.policy.pass_index,
+                            self._strike_velocity_mps, self._strike_time_s,
+                            self._command_energy_j if self._fast_strike else setpoint.prediction.energy_j)
         self.blows.append(record)
-        # Two corrections for the next blow's lift: the energy ratio, and the offset between
-        # where the strike really began and the commanded lift.
-        self.learner.observe(model, detected.energy_j, start)
-        self.lift_learner.observe(self._commanded_lift_m, start)
+        # Corrections for the next blow: the energy ratio, and (a strike from rest) the
+        # offset between where the strike really began and the commanded lift.
+        self.learner.observe(model, detected.energy_j, setpoint.lift_height_m if self._fast_strike else start)
+        if not self._fast_strike:
+            self.lift_learner.observe(self._commanded_lift_m, start)
         self.policy.observe(record)
         self.workpiece_height_m = after
         try:
@@ -597,6 +654,8 @@ class BlowProgram:
         except RequestRefused as refusal:
             self._next = None
             self.message = f"next blow refused: {refusal}"
+        if self._next is not None and self._next[1].opening_fraction >= FULL_OPENING:
+            return self._start_approach(sample, record)
         if self._next is None:
             target = self._rest_height_m
         else:
@@ -607,3 +666,93 @@ class BlowProgram:
         self._reference_end_m = target
         self._phase_end_s = sample.time_s + trajectory.duration_s + (RETURN_SETTLE_S if self._next is None else 0.0)
         return ProgramEvent(trajectory=TimedTrajectory(sample.time_s, trajectory), blow=record)
+
+    # -- the fast cycle: return at the valve's pace, strike on the way up
+
+    def _start_approach(self, sample: StateSample, record: BlowRecord) -> ProgramEvent:
+        """The fast return towards the next blow's lift height, timed for the rate's slot."""
+        requested, setpoint = self._next
+        self._next = None
+        self._requested_j, self._setpoint = requested, setpoint
+        self._command_energy_j = setpoint.prediction.energy_j
+        self._commanded_lift_m = setpoint.lift_height_m
+        self._strike_height_m = None
+        self._last_approach_energy_j = None
+        self._settling = False
+        self._settle_checked = True
+        self._waiting_since = None
+        cycle = self.config.cycle
+        end = min(setpoint.lift_height_m + cycle.approach_margin_m, self.config.strike.max_lift_height_m)
+        trajectory = fast_return(sample.reference_position_m, end, cycle)
+        start = sample.time_s
+        if self._period_s is not None and self._last_strike_s is not None:
+            # Rest on the workpiece through the slack, so the strike comes at the slot.
+            start = max(start, self._last_strike_s + self._period_s - self._approach_estimate_s(trajectory))
+        self._approach_start_s = start
+        self._approach_end_s = start + trajectory.duration_s
+        self.detector.reset()
+        self.detector.expected_contact_m = self.workpiece_height_m
+        self.phase = "approach"
+        return ProgramEvent(trajectory=TimedTrajectory(start, trajectory, ReferenceWindow.BLOW), blow=record)
+
+    def _approach_estimate_s(self, trajectory: RamTrajectory) -> float:
+        """Time from the return's start to the strike: learned blow to blow, at first the
+        reference's duration plus the cycle allowance."""
+        if self._approach_time_s is None:
+            return trajectory.duration_s + FIRST_APPROACH_LAG_S
+        return self._approach_time_s
+
+    def _during_approach(self, sample: StateSample) -> ProgramEvent:
+        if sample.time_s < self._approach_start_s:
+            return ProgramEvent()
+        wanted = self._setpoint.lift_height_m
+        velocity = sample.clamped_velocity_mps
+        brake = rising_brake_mps2(self.config.model, self.config.supply_pressure_pa)
+        # Where the ram would stop if the strike were commanded now: screen before the model.
+        stop_height = sample.ram_position_m + (0.5 * velocity ** 2 / brake if velocity > 0.0 else 0.0)
+        if stop_height >= wanted - APPROACH_SCREEN_M:
+            energy = predict_blow(self.config.model, sample.ram_position_m, self.workpiece_height_m, 1.0,
+                                  self.config.supply_pressure_pa, velocity).energy_j
+            previous = self._last_approach_energy_j
+            self._last_approach_energy_j = energy
+            # Strike now if the next sample would land further beyond the command than this
+            # one is short of it, and never more than the tolerance short.
+            step = max(energy - previous, 0.0) if previous is not None else 0.0
+            short_by = min(0.5 * step, STRIKE_ENERGY_TOLERANCE * self._command_energy_j)
+            slot = (self._last_strike_s + self._period_s - 0.5 * SAMPLE_PERIOD_S
+                    if self._period_s is not None and self._last_strike_s is not None else -math.inf)
+            # Never before the rate's slot: blows never come faster than requested.
+            if energy >= self._command_energy_j - short_by and sample.time_s >= slot:
+                return self._strike_now(sample)
+        if sample.time_s > self._approach_end_s + APPROACH_TIMEOUT_S:
+            # The ram has not come up to the lift height: wait for it there as a first blow does.
+            self.phase = "cycle"
+            self._waiting_since = sample.time_s
+            self._wait_side = 1.0 if sample.ram_position_m > wanted else -1.0
+            self.strike_delays += 1
+            return ProgramEvent(trajectory=TimedTrajectory(sample.time_s, self._wait_hold()))
+        return ProgramEvent()
+
+    def _strike_now(self, sample: StateSample) -> ProgramEvent:
+        """The strike from the ram's state now, in the blow-move window: the valve opens at once."""
+        setpoint = self._setpoint
+        pred = setpoint.prediction
+        here = sample.reference_position_m
+        cycle = blow_cycle(here, here, self.workpiece_height_m, 1.0, pred.impact_velocity_mps,
+                           pred.fall_time_s, replace(self.config.cycle, settle_s=0.0))
+        self._cycle, self._cycle_start_s = cycle, sample.time_s
+        strike_s = sample.time_s + cycle.strike_start_s
+        if self._period_s is not None and self._last_strike_s is not None:
+            slot = self._last_strike_s + self._period_s
+            if strike_s > slot + LATE_STRIKE_S:
+                self.late_strikes += 1
+        taken = strike_s - self._approach_start_s
+        estimate = self._approach_time_s if self._approach_time_s is not None else taken
+        self._approach_time_s = estimate + APPROACH_LEARNING_GAIN * (taken - estimate)
+        self._last_strike_s = strike_s
+        self._strike_height_m = sample.ram_position_m
+        self._strike_velocity_mps = sample.clamped_velocity_mps
+        self._strike_time_s = sample.time_s
+        self._fast_strike = True
+        self.phase = "cycle"
+        return ProgramEvent(trajectory=TimedTrajectory(sample.time_s, cycle.trajectory, ReferenceWindow.BLOW))

@@ -25,9 +25,9 @@ def planner_config(values: Mapping[str, Any], model: EnergyModelParams) -> Plann
                     max_speed_mps=float(values["max_speed_mps"]),
                     max_accel_mps2=float(values["max_accel_mps2"]),
                     strike_depth_m=float(values["strike_depth_m"]),
-                    tracking_allowance_s=float(values["tracking_allowance_s"]),
-                    tracking_onset_m=float(values["tracking_onset_m"]),
-                    tracking_full_m=float(values["tracking_full_m"]))
+                    return_speed_mps=float(values["return_speed_mps"]),
+                    return_brake_mps2=float(values["return_brake_mps2"]),
+                    cycle_allowance_s=float(values["cycle_allowance_s"]))
     return PlannerConfig(model=model, cycle=cycle,
                          energy_learning_gain=float(values["energy_learning_gain"]),
                          lift_offset_gain=float(values["lift_offset_gain"]),

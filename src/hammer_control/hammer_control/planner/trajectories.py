@@ -13,12 +13,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hammer_msgs_py.params_planner import MAX_BLOW_RATE_PER_MIN
+
 from .errors import RequestRefused, require_range
 
 PAPER_PROFILES = ("step", "constant", "fast")
 PAPER_BASE_HEIGHT_M = 0.3
 PAPER_SAMPLE_PERIOD_S = 0.004
-MAX_BLOW_RATE_PER_MIN = 80.0  # the hand-operated hammer's rate the paper cites
 
 
 @dataclass(frozen=True)
@@ -98,15 +99,19 @@ class CycleLimits:
     strike_depth_m: float = 0.03  # how far below the workpiece top the strike reference ends
     contact_dwell_s: float = 0.15  # rest on the workpiece after the impact (height measurement)
     impact_timeout_s: float = 0.4  # extra time after the predicted impact before a forced return
-    # The closed loop runs each cycle longer than the reference: the position loop lags the
-    # lift and the return, overshoots and creeps onto the lift height, and the strike waits
-    # for the ram to rest there (the drop sets the energy).  The extra time grows with the
-    # ram's travel (lift + return): none up to tracking_onset_m, then linearly up to
-    # tracking_allowance_s at tracking_full_m and beyond.  Fitted to the closed loop's
-    # measured blow rates (docs/PLANNER.md, Results).
-    tracking_allowance_s: float = 1.2
-    tracking_onset_m: float = 0.09
-    tracking_full_m: float = 0.40
+    # The fast return between blows (blow-move window, valve characteristic as
+    # feedforward): accelerate, run at return_speed_mps (the full return opening gives
+    # about 3.5-3.9 m/s; the rest is the loop's headroom), brake at return_brake_mps2, and
+    # end approach_margin_m above the lift height the energy needs, so the ram passes
+    # through that height slowly rising and the strike needs no rest.
+    return_speed_mps: float = 3.0
+    return_accel_mps2: float = 60.0
+    return_brake_mps2: float = 20.0
+    approach_margin_m: float = 0.03
+    # Closed-loop time per fast cycle beyond the fall, the dwell and the return's reference
+    # (the valve's reversals, the lag of the ram behind the braking reference); fitted to
+    # the measured blow rates (docs/PLANNER.md, Results).
+    cycle_allowance_s: float = 0.18
 
     def validate(self) -> "CycleLimits":
         require_range("cycle.max_speed_mps", self.max_speed_mps, 0.05, 5.0)
@@ -118,9 +123,11 @@ class CycleLimits:
         require_range("cycle.strike_depth_m", self.strike_depth_m, 0.0, 0.2)
         require_range("cycle.contact_dwell_s", self.contact_dwell_s, 0.0, 2.0)
         require_range("cycle.impact_timeout_s", self.impact_timeout_s, 0.01, 5.0)
-        require_range("cycle.tracking_allowance_s", self.tracking_allowance_s, 0.0, 5.0)
-        require_range("cycle.tracking_onset_m", self.tracking_onset_m, 0.0, 2.0)
-        require_range("cycle.tracking_full_m", self.tracking_full_m, self.tracking_onset_m + 1e-3, 3.0)
+        require_range("cycle.return_speed_mps", self.return_speed_mps, 0.1, 5.0)
+        require_range("cycle.return_accel_mps2", self.return_accel_mps2, 1.0, 200.0)
+        require_range("cycle.return_brake_mps2", self.return_brake_mps2, 1.0, 200.0)
+        require_range("cycle.approach_margin_m", self.approach_margin_m, 0.0, 0.1)
+        require_range("cycle.cycle_allowance_s", self.cycle_allowance_s, 0.0, 5.0)
         return self
 
 
@@ -229,32 +236,43 @@ def blow_cycle(start_height_m: float, lift_height_m: float, workpiece_height_m: 
     return BlowCycle(b.build(), strike_start, predicted_impact, return_start)
 
 
-def reference_cycle_time_s(start_height_m: float, lift_height_m: float, workpiece_height_m: float,
-                           fall_time_s: float, limits: CycleLimits, return_height_m: float) -> float:
-    """Shortest blow cycle of the reference alone: lift, settle, fall, dwell, return."""
-    return (move(start_height_m, lift_height_m, limits) + limits.settle_s + fall_time_s
-            + limits.contact_dwell_s + move(workpiece_height_m, return_height_m, limits))
+def fast_return(start_m: float, end_m: float, limits: CycleLimits) -> RamTrajectory:
+    """The return between blows: accelerate, run, brake to rest at ``end_m`` (upward).
 
-
-def tracking_time_s(travel_m: float, limits: CycleLimits) -> float:
-    """Time per cycle the closed loop needs beyond the reference for ``travel_m`` of lift and return."""
-    span = limits.tracking_full_m - limits.tracking_onset_m
-    share = min(max((abs(travel_m) - limits.tracking_onset_m) / span, 0.0), 1.0)
-    return limits.tracking_allowance_s * share
-
-
-def cycle_busy_time_s(start_height_m: float, lift_height_m: float, workpiece_height_m: float,
-                      fall_time_s: float, limits: CycleLimits, return_height_m: float) -> float:
-    """Shortest blow cycle the closed loop keeps: the reference's plus the tracking time.
-
-    The reference's own timing (lift, settle, fall, dwell, return from the workpiece) is
-    not enough: the ram follows the lift and the return with a lag and must rest at the
-    lift height before the strike, which ``tracking_time_s`` of the travel accounts for.
+    Constant-acceleration pieces, so each knot-to-knot segment is a quadratic (exact as a
+    cubic Hermite) and the reference speed is what the valve characteristic's feedforward
+    turns into a spool opening.  A short return that never reaches the running speed is
+    a triangle.  A downward or zero move is a plain rest-to-rest move.
     """
-    travel = abs(lift_height_m - start_height_m) + abs(return_height_m - workpiece_height_m)
-    return (reference_cycle_time_s(start_height_m, lift_height_m, workpiece_height_m, fall_time_s,
-                                   limits, return_height_m)
-            + tracking_time_s(travel, limits))
+    distance = end_m - start_m
+    if distance <= 1e-6:
+        return return_trajectory(start_m, end_m, limits)
+    accel, brake = limits.return_accel_mps2, limits.return_brake_mps2
+    # Peak speed of a triangle over the distance, capped at the running speed.
+    peak = min(limits.return_speed_mps, math.sqrt(2.0 * distance * accel * brake / (accel + brake)))
+    d_accel = 0.5 * peak ** 2 / accel
+    d_brake = 0.5 * peak ** 2 / brake
+    d_run = max(distance - d_accel - d_brake, 0.0)
+    b = _Builder(0.0, start_m)
+    b.to("return", peak / accel, start_m + d_accel, peak)
+    if d_run > 1e-9:
+        b.to("return", d_run / peak, start_m + d_accel + d_run, peak)
+    b.to("return", peak / brake, end_m)
+    return b.build()
+
+
+def fast_return_duration_s(start_m: float, end_m: float, limits: CycleLimits) -> float:
+    return fast_return(start_m, end_m, limits).duration_s
+
+
+def cycle_busy_time_s(lift_height_m: float, workpiece_height_m: float, fall_time_s: float,
+                      limits: CycleLimits) -> float:
+    """Shortest fast blow cycle the closed loop keeps, strike to strike: the fall, the dwell
+    on the workpiece (the height measurement), the fast return to the approach end above
+    the lift height, and the loop's allowance (``cycle_allowance_s``, measured)."""
+    approach_end = lift_height_m + limits.approach_margin_m
+    return (fall_time_s + limits.contact_dwell_s
+            + fast_return_duration_s(workpiece_height_m, approach_end, limits) + limits.cycle_allowance_s)
 
 
 def check_blow_rate(rate_per_min: float, busy_time_s: float) -> float:
@@ -270,8 +288,8 @@ def check_blow_rate(rate_per_min: float, busy_time_s: float) -> float:
     period = 60.0 / rate
     if busy_time_s > period:
         raise RequestRefused("blow_rate_per_min", rate_per_min,
-                             f"a blow cycle needs {busy_time_s:.2f} s here in the closed loop "
-                             f"(lift, settle, fall, dwell, return and the ram's tracking lag), "
+                             f"a blow cycle needs {busy_time_s:.3f} s here in the closed loop "
+                             f"(fall, dwell on the workpiece, fast return and the loop's lag), "
                              f"so at most {max_rate_per_min(busy_time_s):.1f} blows/min")
     return period
 

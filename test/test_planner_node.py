@@ -100,8 +100,8 @@ def test_strike_without_state_is_refused(cell, executor):
     ({"blow_rate_per_min": 160.0}, "above maximum"),
     ({"controller_status_timeout_s": 0.0}, "below minimum"),
     ({"controller_status_timeout_s": math.inf}, "finite"),
-    ({"program": "continuous", "energy_j": 30e3, "blow_rate_per_min": 75.0}, "at most"),
-    ({"program": "continuous", "energy_j": 12e3, "blow_rate_per_min": 120.0}, "closed loop"),
+    ({"program": "continuous", "energy_j": 30e3, "blow_rate_per_min": 100.0}, "at most"),
+    ({"program": "continuous", "energy_j": 12e3, "blow_rate_per_min": 140.0}, "closed loop"),
     ({"program": "forge_to_pass", "target_height_m": 0.2}, "above the"),
     ({"program": "forge_to_pass", "target_height_m": 0.0}, "above the anvil"),
     ({"program": "forge_to_pass", "max_energy_j": 50e3}, "stroke and pressure allow"),
@@ -215,7 +215,7 @@ def test_example_pass_schedule_end_to_end_with_the_plant_core(cell, executor):
             ref = probe.references[applied]
             as_cycle = as_trajectory(ref)
             from hammer_control.planner.programs import TimedTrajectory
-            loop.apply(TimedTrajectory(ref.start_time_s, as_cycle))
+            loop.apply(TimedTrajectory(ref.start_time_s, as_cycle, ref.window))  # the window it was sent with
             applied += 1
         loop.step()
 

@@ -174,8 +174,6 @@ def test_corrupt_pass_schedule_files_are_refused(tmp_path):
         load_pass_schedule(tmp_path / "missing.yaml")
 
 
-@pytest.mark.xfail(strict=True, reason="the fast cycle's light blows at 80/min scatter beyond 3 % "
-                   "(docs/PLANNER.md, Known limits)")
 def test_continuous_blows_keep_to_the_rate_and_never_exceed_it():
     loop = ClosedLoop(ram_height_m=0.9, workpiece_height_m=0.18)
     program = BlowProgram(CONFIG, ContinuousBlows(5e3, rate_per_min=80.0, blow_count=6), 0.18)

@@ -9,7 +9,8 @@ from hammer_control.planner.errors import RequestRefused
 from hammer_control.planner.trajectories import (CycleLimits, Knot, MAX_BLOW_RATE_PER_MIN,
                                                  blow_cycle, check_blow_rate, cycle_busy_time_s,
                                                  fast_return, hermite, max_rate_per_min,
-                                                 move_duration_s, paper_profile, return_trajectory)
+                                                 move_duration_s, paper_profile, return_trajectory,
+                                                 time_to_reach_s)
 
 LIMITS = CycleLimits()
 
@@ -120,8 +121,10 @@ def test_rate_above_cycle_capability_is_refused_with_the_achievable_rate():
 
 def test_fast_cycle_time_is_fall_dwell_return_and_allowance():
     busy = cycle_busy_time_s(0.6, 0.18, 0.13, LIMITS)
-    ret = fast_return(0.18, 0.6 + LIMITS.approach_margin_m, LIMITS).duration_s
-    assert busy == pytest.approx(0.13 + LIMITS.contact_dwell_s + ret + LIMITS.cycle_allowance_s)
+    ret = fast_return(0.18, 0.6 + LIMITS.approach_margin_m, LIMITS)
+    to_lift = time_to_reach_s(ret, 0.6)  # the reference passes the lift height before its end
+    assert 0.0 < to_lift < ret.duration_s and ret.sample(to_lift)[0] == pytest.approx(0.6, abs=1e-6)
+    assert busy == pytest.approx(0.13 + LIMITS.contact_dwell_s + to_lift + LIMITS.cycle_allowance_s)
     assert max_rate_per_min(busy) <= 60.0 / busy and max_rate_per_min(0.1) == MAX_BLOW_RATE_PER_MIN
 
 

@@ -315,6 +315,11 @@ class CascadeController:
                 pid.last_gains = (pid.kp + d_kp, pid.ki + d_ki, pid.kd + d_kd)
                 pid.track(-self._uncompensate(self._bump_from) / c.pid_output_unit_m, error)
                 self._bump_from = None
+            if window == ReferenceWindow.BLOW:
+                # A blow move is driven by the feedforward and its approach term; an integral
+                # wound up by a strike (saturated far from its reference) would hold the spool
+                # on the strike side through the return, so it holds none.
+                self.pid.integral = 0.0
             u = self.pid.step(error, d_kp, d_ki, d_kd)
             sp = -u * c.pid_output_unit_m
             if window == ReferenceWindow.BLOW:

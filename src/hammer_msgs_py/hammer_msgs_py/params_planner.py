@@ -62,7 +62,7 @@ PLANNER_PARAMS = register(Nodes.PLANNER, (
     ParamSpec("return_brake_mps2", 20.0,
               "braking of the fast return onto the lift height the energy needs", "m/s^2",
               min=1.0, max=200.0),
-    ParamSpec("cycle_allowance_s", 0.18,
+    ParamSpec("cycle_allowance_s", 0.05,
               "blow-rate check: closed-loop time per cycle beyond the fall, the dwell and the "
               "return's reference (valve reversals, the ram's lag behind the braking)", "s",
               min=0.0, max=5.0),

@@ -15,6 +15,7 @@ from ..closed_loop import DURATION_S, STEP_START_M, STEP_WINDOW_BAND_M
 from .report import markdown_table, read_csv
 
 FIGURES = ("step.png", "constant.png", "fast.png", "summary.png")
+BLOWS_FIGURE = "blows.png"
 COMPARED = ("tc", "pid_paper", "pid_tuned")
 
 
@@ -104,6 +105,19 @@ def render(results: Path, figure_dir_rel: str) -> str:
             out.append(f"![{fig}]({figure_dir_rel}/{fig})")
             out.append("")
     planner = results / "planner.json"
+    blows = results / "blows.json"
+    if blows.exists():
+        run = json.loads(blows.read_text())
+        out += ["## Continuous blows through the graph", "",
+                "The planner's program `continuous` at 80 % of its maximum blow on the billet and the "
+                "fastest rate it accepts, through the whole graph in lockstep (plant_sim, sensor_driver, "
+                "controller, planner; `cell/blows.py`, energies from the planner's blow reports):", "",
+                f"- requested **{run['requested_per_min']:.1f}/min**, achieved **{run['achieved_per_min']:.1f}/min** "
+                f"(mean interval after the first of {run['blows']} blows) at {run['energy_j'] / 1e3:.2f} kJ",
+                f"- energy MAE **{run['energy_mae_pct']:.2f} %**, sigma **{run['energy_sigma_pct']:.2f} %** "
+                "(blows 4 on, after three learning blows)", ""]
+        if (results / BLOWS_FIGURE).exists():
+            out += [f"![{BLOWS_FIGURE}]({figure_dir_rel}/{BLOWS_FIGURE})", ""]
     if planner.exists():
         report = json.loads(planner.read_text())
         out += ["## Blow energy (planner)", "",
@@ -113,6 +127,10 @@ def render(results: Path, figure_dir_rel: str) -> str:
                 f"of the maximum: **{report['energy_mae_pct']:.2f} %** (target <= 3 %)",
                 f"- forge-to-pass final-height error: **{report['pass_height_error_mm']:.3f} mm** "
                 "(target <= 1 mm)", ""]
+        if "blow_rate" in report:
+            from ..planner.evaluate import blow_rate_markdown
+
+            out += [blow_rate_markdown(report["blow_rate"]), ""]
     if timing:
         out += ["## Run time", "", "| experiment | controller | simulated s | loop wall s | x real time |",
                 "|---|---|---|---|---|"]
@@ -134,7 +152,7 @@ def main(argv=None) -> int:
         return 2
     fig_dir = args.doc.parent / "img" / "results"
     fig_dir.mkdir(parents=True, exist_ok=True)
-    for fig in FIGURES:
+    for fig in FIGURES + (BLOWS_FIGURE,):
         if (results / fig).exists():
             shutil.copyfile(results / fig, fig_dir / fig)
     args.doc.write_text(render(results, "img/results"))

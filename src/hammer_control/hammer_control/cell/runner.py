@@ -118,10 +118,11 @@ def build_graph(context, controller: ControllerSetup, *, initial_ram_height_m: f
                 plant_mode: str = "lockstep", sample_rate_hz: float = 250.0,
                 bag_path: Path | None = None, plant_overrides: dict | None = None,
                 workpiece_height_m: float = 0.0, clock_period_s: float = CELL_CLOCK_PERIOD_S,
-                with_planner: bool = True) -> list:
+                with_planner: bool = True, planner_overrides: dict | None = None) -> list:
     """Instantiate the cell's nodes on ``context``: plant_sim, sensor_driver, controller,
-    the planner unless ``with_planner`` is false, and the recorder when ``bag_path`` is given.
-    In lockstep every node but the plant runs on the plant's simulated clock."""
+    the planner unless ``with_planner`` is false (with ``planner_overrides`` as its
+    parameters), and the recorder when ``bag_path`` is given. In lockstep every node but the
+    plant runs on the plant's simulated clock."""
     from hammer_plant.plant_node import PlantSimNode
     from hammer_sensors.driver_node import SensorDriverNode
 
@@ -149,8 +150,9 @@ def build_graph(context, controller: ControllerSetup, *, initial_ram_height_m: f
     ctl_values = dict(sim, mode=controller.mode, dt_s=1.0 / sample_rate_hz, **controller.parameters)
     nodes.append(ControllerNode(context=context, parameter_overrides=params(ctl_values)))
     if with_planner:
-        nodes.append(PlannerNode(context=context, parameter_overrides=params(
-            dict(sim, workpiece_height_m=float(workpiece_height_m)) if workpiece_height_m > 0 else sim)))
+        planner_values = dict(sim, workpiece_height_m=float(workpiece_height_m)) if workpiece_height_m > 0 else dict(sim)
+        planner_values.update(planner_overrides or {})
+        nodes.append(PlannerNode(context=context, parameter_overrides=params(planner_values)))
     if bag_path is not None:
         from hammer_sensors.bag.recorder_node import BagRecorder
 

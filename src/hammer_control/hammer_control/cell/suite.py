@@ -60,6 +60,14 @@ def run_suite(*, experiments, controllers, results_dir: Path, record_bags: bool 
     progress(text_table(rows))
     progress("")
     if planner_evaluation:
+        from .blows import blows_figure, run_continuous_blows
+
+        # The planner's continuous blows through the graph: the cell's productivity.
+        blows = run_continuous_blows(sample_rate_hz=sample_rate_hz)
+        (out / "blows.json").write_text(json.dumps(blows.summary(), indent=2) + "\n")
+        if figures:
+            blows_figure(blows, out / "blows.png")
+        progress(blows.line())
         from ..planner.evaluate import evaluate
 
         progress("planner: closed-loop blow-energy evaluation (python -m hammer_control.planner.evaluate) ...")
@@ -69,5 +77,6 @@ def run_suite(*, experiments, controllers, results_dir: Path, record_bags: bool 
                  f" -> {out}/planner.json, planner.md")
     progress(f"results: {out}/indices.csv, indices.md"
              + (", step.png, constant.png, fast.png, summary.png" if figures else "")
+             + (", blows.json" + (", blows.png" if figures else "") if planner_evaluation else "")
              + (", bags/" if record_bags else ""))
     return 0

@@ -25,7 +25,7 @@ class DetectorSettings:
     ram_mass_kg: float = 760.0
     arm_speed_mps: float = 0.5  # a downstroke faster than this may end in a blow
     impact_decel_mps2: float = 150.0  # several times what the hydraulics can do
-    rest_speed_mps: float = 0.08  # on the workpiece, the ram is at rest below this
+    rest_speed_mps: float = 0.5  # on the workpiece, the ram is at rest below this
     rest_after_impact_s: float = 0.1  # the sensor bracket rings after an impact (about 40 ms decay)
     rest_samples: int = 10  # consecutive rest samples averaged into the workpiece height
     rest_band_m: float = 0.0015  # spread of the rest samples
@@ -99,10 +99,19 @@ class BlowDetector:
         it with the fall's acceleration, and the median estimate is taken.
         """
         t_last, y_last, v_last = falling[-1]
-        accel = 0.0  # downward positive, from the two oldest samples (surely free)
-        if len(falling) >= 2:
-            (t0, _, v0), (t1, _, v1) = falling[0], falling[1]
-            accel = max((v0 - v1) / (t1 - t0), 0.0)
+        # The fall's acceleration (downward positive): the least-squares slope of the speed
+        # over the samples before the last (surely free).  One difference of two filtered
+        # speeds 4 ms apart carries their noise (about 0.05 m/s each) into the
+        # extrapolation as several per cent of the energy; the fit over five averages it.
+        accel = 0.0
+        free = falling[:-1] if len(falling) >= 3 else falling
+        if len(free) >= 2:
+            mean_t = sum(t for t, _, _ in free) / len(free)
+            mean_v = sum(v for _, _, v in free) / len(free)
+            stt = sum((t - mean_t) ** 2 for t, _, _ in free)
+            if stt > 0.0:
+                slope = sum((t - mean_t) * (v - mean_v) for t, _, v in free) / stt
+                accel = max(-slope, 0.0)
         contact = self.expected_contact_m
         best = max(-v for _, _, v in falling[-2:])
         if contact is None:

@@ -26,11 +26,12 @@ from .energy_model import (EnergyModelParams, StrikeLimits, StrikeSetpoint, inve
 from .errors import RequestRefused, require_finite, require_range
 from .learning import DeformationLearner, EnergyLearner, LiftOffsetLearner
 from .trajectories import (CycleLimits, RamTrajectory, blow_cycle, check_blow_rate,
-                           cycle_busy_time_s, fast_return, hold_trajectory, return_trajectory)
+                           cycle_busy_time_s, fast_return, hold_trajectory, return_trajectory,
+                           time_to_reach_s)
 
 RETURN_SETTLE_S = 0.05  # after a return's reference ends, let the ram come to rest
 CONTACT_HOLD_DEPTH_M = 0.02  # after an impact the reference holds this far below the old top
-FAST_CONTACT_HOLD_DEPTH_M = 0.003  # ... in the fast cycle, this far below where the ram landed
+FAST_CONTACT_HOLD_DEPTH_M = 0.015  # ... in the fast cycle, this far below where the ram landed
 RETURN_BAND_M = 0.01  # the program ends when the ram is this close to its rest height
 RETURN_TIMEOUT_S = 3.0  # ... or this long after the return's reference ended
 SETTLE_CHECK_LEAD_S = 0.012  # check the ram is at rest this long before the strike
@@ -46,6 +47,7 @@ FINISH_AIM_FRACTION = 0.25
 MAX_INEFFECTIVE_BLOWS = 3  # blows in a row that leave no mark end a pass
 MAX_WAIT_FOR_REST_S = 2.0  # then strike anyway: the learning absorbs a repeatable offset
 MIN_CLEARANCE_M = 0.02  # a program never parks the ram closer than this above the workpiece
+TOP_CLEARANCE_M = 0.005  # the fast return's reference ends at least this far below the top stop
 FULL_OPENING = 0.999  # a setpoint at least this open strikes from the fast cycle
 # The fast cycle strikes while the ram still rises, as soon as its state (height and speed)
 # gives the commanded energy; never before it is within this fraction of it (the energy of
@@ -56,7 +58,8 @@ APPROACH_TIMEOUT_S = 0.15  # after the return's reference ends, then wait for re
 SAMPLE_PERIOD_S = 0.004
 LATE_STRIKE_S = 0.008  # a strike more than two samples behind its slot is late
 FIRST_APPROACH_LAG_S = 0.03  # the ram behind the return's reference, before one is learned
-APPROACH_LEARNING_GAIN = 0.5  # the return's start is moved by this share of each blow's timing error
+APPROACH_LEARNING_GAIN = 0.5
+APPROACH_SPREAD_SHARE = 1.0  # the return starts this many learned spreads early  # the return's start is moved by this share of each blow's timing error
 
 
 @dataclass(frozen=True)
@@ -406,6 +409,10 @@ class BlowProgram:
         self._strike_time_s = 0.0
         self._fast_strike = False
         self._approach_time_s: float | None = None
+        self._approach_spread_s = 0.0
+        self._crossing_s: float | None = None
+        self._last_slot_s = 0.0
+        self.last_strike_delay_s = 0.0
 
     # -- planning
 
@@ -453,6 +460,7 @@ class BlowProgram:
                            self.config.cycle, strike_not_before_s=not_before)
         self._cycle, self._cycle_start_s = cycle, now_s
         self._last_strike_s = now_s + cycle.strike_start_s
+        self._last_slot_s = self._last_strike_s
         self.detector.reset()
         self.detector.expected_contact_m = self.workpiece_height_m
         self.phase = "cycle"
@@ -617,6 +625,7 @@ class BlowProgram:
         self._cycle, self._cycle_start_s = cycle, sample.time_s
         # The next slot counts from this strike: blows never come faster than the rate.
         self._last_strike_s = sample.time_s + cycle.strike_start_s
+        self._last_slot_s = self._last_strike_s
         self.late_strikes += 1 if self._period_s is not None else 0
         self._settle_checked = True
         self._fast_strike = False
@@ -682,12 +691,17 @@ class BlowProgram:
         self._settle_checked = True
         self._waiting_since = None
         cycle = self.config.cycle
-        end = min(setpoint.lift_height_m + cycle.approach_margin_m, self.config.strike.max_lift_height_m)
+        # The end may lie above the lift limit (which keeps a strike from rest clear of the
+        # top stop): the ram is struck on its way there.
+        end = min(setpoint.lift_height_m + cycle.approach_margin_m, self.config.model.top_stop_m - TOP_CLEARANCE_M)
         trajectory = fast_return(sample.reference_position_m, end, cycle)
         start = sample.time_s
-        if self._period_s is not None and self._last_strike_s is not None:
+        self._crossing_s = None
+        slot = self._next_slot_s()
+        if slot is not None:
             # Rest on the workpiece through the slack, so the strike comes at the slot.
-            start = max(start, self._last_strike_s + self._period_s - self._approach_estimate_s(trajectory))
+            estimate = self._approach_estimate_s(time_to_reach_s(trajectory, setpoint.lift_height_m))
+            start = max(start, slot - estimate)
         self._approach_start_s = start
         self._approach_end_s = start + trajectory.duration_s
         self.detector.reset()
@@ -695,12 +709,23 @@ class BlowProgram:
         self.phase = "approach"
         return ProgramEvent(trajectory=TimedTrajectory(start, trajectory, ReferenceWindow.BLOW), blow=record)
 
-    def _approach_estimate_s(self, trajectory: RamTrajectory) -> float:
-        """Time from the return's start to the strike: learned blow to blow, at first the
-        reference's duration plus the cycle allowance."""
+    def _approach_estimate_s(self, reference_to_lift_s: float) -> float:
+        """Time from the return's start until the ram's state gives the commanded energy:
+        learned blow to blow, at first when the reference passes the lift height plus the
+        ram's lag behind it."""
         if self._approach_time_s is None:
-            return trajectory.duration_s + FIRST_APPROACH_LAG_S
-        return self._approach_time_s
+            return reference_to_lift_s + FIRST_APPROACH_LAG_S
+        # Start a little early by the approach's spread: a ram that gets there early waits a
+        # few milliseconds for the slot, a late one would make every later slot late.
+        return self._approach_time_s + APPROACH_SPREAD_SHARE * self._approach_spread_s
+
+    def _next_slot_s(self) -> float | None:
+        """When the next strike is due: one period after the last slot, so a late strike
+        does not delay every later one, but never less than a period minus two samples
+        after the last strike (blows never come faster than that)."""
+        if self._period_s is None or self._last_strike_s is None:
+            return None
+        return max(self._last_slot_s + self._period_s, self._last_strike_s + self._period_s - LATE_STRIKE_S)
 
     def _during_approach(self, sample: StateSample) -> ProgramEvent:
         if sample.time_s < self._approach_start_s:
@@ -719,11 +744,14 @@ class BlowProgram:
             # one is short of it, and never more than the tolerance short.
             step = max(energy - previous, 0.0) if previous is not None else 0.0
             short_by = min(0.5 * step, STRIKE_ENERGY_TOLERANCE * self._command_energy_j)
-            slot = (self._last_strike_s + self._period_s - 0.5 * SAMPLE_PERIOD_S
-                    if self._period_s is not None and self._last_strike_s is not None else -math.inf)
-            # Never before the rate's slot: blows never come faster than requested.
-            if energy >= self._command_energy_j - short_by and sample.time_s >= slot:
-                return self._strike_now(sample)
+            slot = self._next_slot_s()
+            slot = -math.inf if slot is None else slot - 0.5 * SAMPLE_PERIOD_S
+            if energy >= self._command_energy_j - short_by:
+                if self._crossing_s is None:
+                    self._crossing_s = sample.time_s
+                # Never before the rate's slot: blows never come faster than requested.
+                if sample.time_s >= slot:
+                    return self._strike_now(sample)
         if sample.time_s > self._approach_end_s + APPROACH_TIMEOUT_S:
             # The ram has not come up to the lift height: wait for it there as a first blow does.
             self.phase = "cycle"
@@ -742,12 +770,18 @@ class BlowProgram:
                            pred.fall_time_s, replace(self.config.cycle, settle_s=0.0))
         self._cycle, self._cycle_start_s = cycle, sample.time_s
         strike_s = sample.time_s + cycle.strike_start_s
-        if self._period_s is not None and self._last_strike_s is not None:
-            slot = self._last_strike_s + self._period_s
+        self.last_strike_delay_s = 0.0
+        slot = self._next_slot_s()
+        if slot is not None:
+            self.last_strike_delay_s = strike_s - slot
             if strike_s > slot + LATE_STRIKE_S:
                 self.late_strikes += 1
-        taken = strike_s - self._approach_start_s
+            self._last_slot_s = slot
+        # Learn when the ram got there, not when the slot let it strike.
+        reached = self._crossing_s if self._crossing_s is not None else sample.time_s
+        taken = reached - self._approach_start_s
         estimate = self._approach_time_s if self._approach_time_s is not None else taken
+        self._approach_spread_s += APPROACH_LEARNING_GAIN * (abs(taken - estimate) - self._approach_spread_s)
         self._approach_time_s = estimate + APPROACH_LEARNING_GAIN * (taken - estimate)
         self._last_strike_s = strike_s
         self._strike_height_m = sample.ram_position_m

@@ -107,11 +107,11 @@ class CycleLimits:
     return_speed_mps: float = 3.0
     return_accel_mps2: float = 60.0
     return_brake_mps2: float = 20.0
-    approach_margin_m: float = 0.03
+    approach_margin_m: float = 0.01
     # Closed-loop time per fast cycle beyond the fall, the dwell and the return's reference
     # (the valve's reversals, the lag of the ram behind the braking reference); fitted to
     # the measured blow rates (docs/PLANNER.md, Results).
-    cycle_allowance_s: float = 0.18
+    cycle_allowance_s: float = 0.05
 
     def validate(self) -> "CycleLimits":
         require_range("cycle.max_speed_mps", self.max_speed_mps, 0.05, 5.0)
@@ -261,18 +261,36 @@ def fast_return(start_m: float, end_m: float, limits: CycleLimits) -> RamTraject
     return b.build()
 
 
-def fast_return_duration_s(start_m: float, end_m: float, limits: CycleLimits) -> float:
-    return fast_return(start_m, end_m, limits).duration_s
+def time_to_reach_s(trajectory: RamTrajectory, height_m: float) -> float:
+    """When a rising reference first reaches ``height_m`` (its end if it never does)."""
+    if trajectory.knots[-1].position_m < height_m:
+        return trajectory.duration_s
+    low, high = 0.0, trajectory.duration_s
+    for _ in range(40):
+        mid = 0.5 * (low + high)
+        if trajectory.sample(mid)[0] < height_m:
+            low = mid
+        else:
+            high = mid
+    return high
+
+
+def fast_return_to_lift(workpiece_height_m: float, lift_height_m: float, limits: CycleLimits
+                        ) -> tuple[RamTrajectory, float]:
+    """The fast return from the workpiece to its end ``approach_margin_m`` above the lift
+    height, and when its reference passes the lift height."""
+    trajectory = fast_return(workpiece_height_m, lift_height_m + limits.approach_margin_m, limits)
+    return trajectory, time_to_reach_s(trajectory, lift_height_m)
 
 
 def cycle_busy_time_s(lift_height_m: float, workpiece_height_m: float, fall_time_s: float,
                       limits: CycleLimits) -> float:
     """Shortest fast blow cycle the closed loop keeps, strike to strike: the fall, the dwell
-    on the workpiece (the height measurement), the fast return to the approach end above
-    the lift height, and the loop's allowance (``cycle_allowance_s``, measured)."""
-    approach_end = lift_height_m + limits.approach_margin_m
-    return (fall_time_s + limits.contact_dwell_s
-            + fast_return_duration_s(workpiece_height_m, approach_end, limits) + limits.cycle_allowance_s)
+    on the workpiece (the height measurement), the fast return's reference up to the lift
+    height, and the loop's allowance (``cycle_allowance_s``, measured: the ram's lag behind
+    that reference and the spread of the approach)."""
+    _, to_lift = fast_return_to_lift(workpiece_height_m, lift_height_m, limits)
+    return fall_time_s + limits.contact_dwell_s + to_lift + limits.cycle_allowance_s
 
 
 def check_blow_rate(rate_per_min: float, busy_time_s: float) -> float:

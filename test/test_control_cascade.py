@@ -178,3 +178,51 @@ def test_unknown_window_refused():
         c.step(0.3, 0.0, 0.3, 0.0, window="strike")
     with pytest.raises(ValueError, match="window"):
         c.servo_limit_m("strike")
+
+
+@pytest.mark.parametrize("mode", ["pid", "fuzzy_pid"])
+def test_blow_window_adds_the_valve_characteristic_as_feedforward(mode):
+    """At zero error the blow-move window asks for the opening the characteristic gives for
+    the speed: 3 m/s up is 21.6 mm of return spool plus the overlap; tracking and forging
+    ask for none at zero error."""
+    c = make(mode=mode)
+    up = c.config.tc_spool_per_speed_up_s * 3.0
+    c.step(0.5, 3.0, 0.5, 0.0, window=ReferenceWindow.BLOW)
+    assert c.out.servo_setpoint_m == pytest.approx(-(up + c.config.overlap_compensation_m))
+    for window in (TRACKING, FORGING):
+        other = make(mode=mode)
+        other.step(0.5, 3.0, 0.5, 0.0, window=window)
+        assert other.out.servo_setpoint_m == 0.0
+    # The lead speed given by the caller replaces the reference speed; the clamp is the
+    # forging one on both sides.
+    c.step(0.5, 3.0, 0.5, 0.0, window=ReferenceWindow.BLOW, feedforward_vel_mps=-10.0)
+    assert c.out.servo_setpoint_m == c.config.forging_servo_setpoint_limit_m
+    c.step(0.5, 0.0, 0.5, 0.0, window=ReferenceWindow.BLOW, feedforward_vel_mps=10.0)
+    assert c.out.servo_setpoint_m == -c.config.forging_servo_setpoint_limit_m
+
+
+def test_blow_window_closes_the_position_error_and_holds_no_integral():
+    """Ram 50 mm below a resting reference: the approach term asks for 1 m/s up (50 mm in
+    blow_approach_time_s = 50 ms), and the integral a strike wound up is dropped."""
+    c = make(mode="pid", kd=0.0)
+    for _ in range(2000):
+        c.step(0.30, 0.0, 0.35, 0.0, window=FORGING)   # pressing down: the integral winds up
+    assert c.pid.integral < -15.0
+    c.step(0.40, 0.0, 0.35, 0.0, window=ReferenceWindow.BLOW)
+    assert abs(c.pid.integral) < 0.1
+    pid_part = c.config.kp * 0.05 * c.config.pid_output_unit_m
+    expected = -(pid_part + c.config.tc_spool_per_speed_up_s * 0.05 / c.config.blow_approach_time_s
+                 + c.config.overlap_compensation_m)
+    assert c.out.servo_setpoint_m == pytest.approx(expected, rel=0.02)
+
+
+def test_reference_generator_samples_the_feedforward_ahead_in_the_blow_window_only():
+    from hammer_control.reference import ReferenceGenerator, TrajectoryPoint
+
+    gen = ReferenceGenerator()
+    gen.set_trajectory(0.0, [TrajectoryPoint(0.1, 0.2, 0.0), TrajectoryPoint(0.2, 0.5, 3.0)], 0.0,
+                       measured_m=0.2, window=ReferenceWindow.BLOW)
+    assert gen.window_at(0.05) == ReferenceWindow.BLOW
+    assert gen.feedforward_velocity(0.15, ReferenceWindow.BLOW, 0.05) == pytest.approx(gen.sample(0.2)[1])
+    assert gen.feedforward_velocity(0.15, FORGING, 0.05) is None
+    assert gen.feedforward_velocity(0.15, TRACKING, 0.05) is None

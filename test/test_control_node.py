@@ -342,6 +342,21 @@ def test_forging_window_from_the_frame_id_then_tracking_again(h):
     assert not res.successful and "servo_setpoint_limit_m" in res.reason
 
 
+def test_blow_window_from_the_frame_id_drives_a_fast_return_with_the_feedforward(h):
+    """A "blow" trajectory rising at 3 m/s: at zero error the controller already opens the
+    return edge by what the valve characteristic gives for the speed 30 ms ahead."""
+    h.send_state(ram_m=0.3)
+    assert h.arm().success
+    h.send_reference(ref_msg([(0.1, 0.45), (0.2, 0.75)], frame_id=ReferenceWindow.BLOW))
+    assert h.ctrl.report.counters["references_accepted_blow"] == 1
+    h.send_state(ram_m=0.3)
+    assert h.ctrl.core.window == ReferenceWindow.BLOW
+    assert h.statuses[-1].servo_reference_m < -0.0075    # beyond the tracking window, return side
+    h.diags.clear()
+    h.ctrl.publish_diagnostics()
+    assert spin_until(h.ex, lambda: any(status_counters(d).get("window") == "blow" for d in h.diags), 5.0)
+
+
 def test_reference_with_another_frame_id_refused_and_counted(h):
     h.send_state(ram_m=0.6)
     assert h.arm().success

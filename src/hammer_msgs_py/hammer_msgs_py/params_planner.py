@@ -45,7 +45,7 @@ PLANNER_PARAMS = register(Nodes.PLANNER, (
     ParamSpec("deformation_resistance_j", 540e3,
               "initial workpiece resistance k of h' = h exp(-E/k) (flow stress x volume)", "J",
               min=1e3, max=1e9),
-    ParamSpec("energy_learning_gain", 0.5, "blow-to-blow energy correction per blow (0 = off)",
+    ParamSpec("energy_learning_gain", 0.3, "blow-to-blow energy correction per blow (0 = off)",
               min=0.0, max=1.0),
     ParamSpec("lift_offset_gain", 0.5, "blow-to-blow lift offset correction per blow (0 = off)",
               min=0.0, max=1.0),

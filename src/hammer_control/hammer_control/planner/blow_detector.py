@@ -26,8 +26,8 @@ class DetectorSettings:
     arm_speed_mps: float = 0.5  # a downstroke faster than this may end in a blow
     impact_decel_mps2: float = 150.0  # several times what the hydraulics can do
     rest_speed_mps: float = 0.5  # on the workpiece, the ram is at rest below this
-    rest_after_impact_s: float = 0.1  # the sensor bracket rings after an impact (about 40 ms decay)
-    rest_samples: int = 10  # consecutive rest samples averaged into the workpiece height
+    rest_after_impact_s: float = 0.06  # the sensor bracket rings after an impact (about 40 ms decay)
+    rest_samples: int = 8  # consecutive rest samples averaged into the workpiece height
     rest_band_m: float = 0.0015  # spread of the rest samples
     contact_window_s: float = 0.35  # report by then even if the ram never settles
     contact_offset_m: float = 0.0  # elastic sink of the ram into the workpiece under load

@@ -131,22 +131,24 @@ def evaluation_energies_j(levels=RATE_LEVELS) -> list[float]:
     return [fraction * top * 0.999 for fraction in levels]
 
 
-def open_loop_per_min(energies_j: list[float]) -> list[float]:
-    """The plant's open-loop limit at each energy: from ``config/open_loop_limit.json``
-    (``python -m hammer_control.planner.open_loop_limit``) where it holds these energies,
-    else searched again (a few seconds per energy)."""
+def open_loop_per_min(energies_j: list[float]) -> list[tuple[float, float]]:
+    """The plant's open-loop limit at each energy, free and with the measurement's dwell:
+    from ``config/open_loop_limit.json`` (``python -m hammer_control.planner.open_loop_limit``)
+    where it holds these energies, else searched again (several seconds per energy)."""
     from .open_loop_limit import limits
+
+    def pair(row):
+        return row["open_loop_per_min"], row["open_loop_with_dwell_per_min"]
 
     stored = {}
     if OPEN_LOOP_FILE.exists():
         try:
-            stored = {round(row["energy_j"]): row["open_loop_per_min"]
-                      for row in json.loads(OPEN_LOOP_FILE.read_text())["rows"]}
+            stored = {round(row["energy_j"]): pair(row) for row in json.loads(OPEN_LOOP_FILE.read_text())["rows"]}
         except (ValueError, KeyError, TypeError):
             stored = {}
     missing = [e for e in energies_j if round(e) not in stored]
     if missing:
-        stored.update({round(row["energy_j"]): row["open_loop_per_min"] for row in limits(missing)})
+        stored.update({round(row["energy_j"]): pair(row) for row in limits(missing)})
     return [stored[round(e)] for e in energies_j]
 
 
@@ -165,7 +167,7 @@ def blow_rate(config: PlannerConfig, plant: PlantParams, levels=RATE_LEVELS, blo
     energies = [fraction * top * 0.999 for fraction in levels]
     open_loop = open_loop_per_min(energies)
     rows = []
-    for fraction, energy, limit in zip(levels, energies, open_loop):
+    for fraction, energy, (limit, limit_dwelling) in zip(levels, energies, open_loop):
         rate = max_rate_per_min(config, energy)
         loop = ClosedLoop(plant, ram_height_m=START_HEIGHT_M, workpiece_height_m=BILLET_HEIGHT_M, measured=MEASURED)
         program = BlowProgram(config, ContinuousBlows(energy, rate, blows), BILLET_HEIGHT_M)
@@ -189,6 +191,8 @@ def blow_rate(config: PlannerConfig, plant: PlantParams, levels=RATE_LEVELS, blo
                      "energy_sigma_pct": 100.0 * sigma / energy,
                      "open_loop_per_min": limit,
                      "fraction_of_open_loop": rate / limit if limit > 0 else 0.0,
+                     "open_loop_with_dwell_per_min": limit_dwelling,
+                     "fraction_of_open_loop_with_dwell": rate / limit_dwelling if limit_dwelling > 0 else 0.0,
                      "late_strikes": program.late_strikes, "blows": len(times),
                      "strike_velocity_mps": [o.record.strike_velocity_mps for o in result.outcomes],
                      "error_pct": [100.0 * (o.true_energy_j - energy) / energy for o in result.outcomes],
@@ -236,10 +240,13 @@ def blow_rate_markdown(rows: list[dict]) -> str:
     lines = [f"Continuous blows at the fastest accepted rate ({RATE_BLOWS} blows; achieved = mean interval "
              f"after the first; energy MAE and sigma of blows {LEARNING_BLOWS + 1}-{RATE_BLOWS}, sigma = "
              "standard deviation of the delivered energy in % of the request; open loop = the plant's "
-             "shortest top-to-top cycle, `python -m hammer_control.planner.open_loop_limit`):", "",
+             "shortest top-to-top cycle, `python -m hammer_control.planner.open_loop_limit`; open loop "
+             "resting = the same with the return no earlier than the cell's height-measurement dwell "
+             "after the impact):", "",
              "| energy (% of max) | fastest accepted (1/min) | target | achieved (1/min) | energy MAE (%) "
-             "| energy sigma (%) | open loop (1/min) | accepted / open loop | late strikes | 5 % faster |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             "| energy sigma (%) | open loop (1/min) | accepted / open loop | open loop resting "
+             "(1/min) | accepted / resting | late strikes | 5 % faster |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for row in rows:
         target = BLOW_RATE_TARGETS.get(round(row["energy_pct"]))
         lines.append(
@@ -247,6 +254,7 @@ def blow_rate_markdown(rows: list[dict]) -> str:
             f"{f'>= {target:.0f}' if target else ''} | {row['achieved_per_min']:.1f} "
             f"({row['achieved_error_pct']:+.1f} %) | {row['energy_mae_pct']:.2f} | {row['energy_sigma_pct']:.2f} | "
             f"{row['open_loop_per_min']:.1f} | {row['fraction_of_open_loop']:.2f} | "
+            f"{row['open_loop_with_dwell_per_min']:.1f} | {row['fraction_of_open_loop_with_dwell']:.2f} | "
             f"{row['late_strikes']} of {row['blows']} | {row['refused_rate_per_min']:.1f}: "
             f"{'refused' if row['refusal'] else 'accepted'} |")
     return "\n".join(lines)

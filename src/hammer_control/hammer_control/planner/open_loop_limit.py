@@ -19,6 +19,10 @@ asked for.  Searched per energy:
   ``scipy.optimize.minimize_scalar`` (bounded) on the cycle time, h0 and ``t_strike``
   re-solved for each candidate.
 
+Each energy is searched twice: free (the plant's physical limit, ``open_loop_per_min``) and
+with the return no earlier than ``MEASUREMENT_DWELL_S`` after the impact, the rest on the
+workpiece the cell's height measurement needs (``open_loop_with_dwell_per_min``).
+
 The plant is the default reduced model (``hammer_plant.model.HammerPlant``) on a 180 mm
 billet, stepped in 1 ms steps so the switching times are resolved to the millisecond.
 The evaluation (``python -m hammer_control.planner.evaluate``) reads the file this writes
@@ -44,6 +48,10 @@ RETURN_OFFSETS_S = (-0.06, 0.10)  # searched range of the return command around 
 MAX_CYCLE_S = 2.0
 REBOUND_M = 0.03  # a rise smaller than this above the workpiece is the rebound, not the return
 DEFAULT_FILE = Path("config") / "open_loop_limit.json"
+# The same search with the return commanded no earlier than this after the impact: the
+# cell's dwell for the height measurement (the blow detector reports 0.09 s after the
+# impact), for a comparison with the cell's cycle that leaves only the control.
+MEASUREMENT_DWELL_S = 0.09
 
 
 @dataclass(frozen=True)
@@ -125,8 +133,15 @@ def fastest_cycle_for_offset(energy_j: float, return_offset_s: float, params: Pl
     return simulate(h0, return_t, strike_t, params)
 
 
-def fastest_cycle(energy_j: float, params: PlantParams | None = None) -> Cycle | None:
+def fastest_cycle(energy_j: float, params: PlantParams | None = None, min_return_after_impact_s: float | None = None
+                  ) -> Cycle | None:
+    """The shortest cycle at ``energy_j``; with ``min_return_after_impact_s`` the return is
+    commanded no earlier than that after the impact (a dwell on the workpiece)."""
     from scipy.optimize import minimize_scalar
+
+    low, high = RETURN_OFFSETS_S
+    if min_return_after_impact_s is not None:
+        low, high = min_return_after_impact_s, max(high, min_return_after_impact_s + 0.05)
 
     found: dict[float, Cycle | None] = {}
 
@@ -135,16 +150,20 @@ def fastest_cycle(energy_j: float, params: PlantParams | None = None) -> Cycle |
         found[offset] = cycle
         return cycle.apex_time_s if cycle is not None else MAX_CYCLE_S
 
-    minimize_scalar(period, bounds=RETURN_OFFSETS_S, method="bounded", options={"xatol": 0.002})
+    minimize_scalar(period, bounds=(low, high), method="bounded", options={"xatol": 0.002})
+    period(low)  # the bound itself: the bounded search only comes near it
     best = [c for c in found.values() if c is not None]
     return min(best, key=lambda c: c.apex_time_s) if best else None
 
 
-def limits(energies_j, params: PlantParams | None = None, progress=None) -> list[dict]:
+def limits(energies_j, params: PlantParams | None = None, progress=None,
+           dwell_s: float = MEASUREMENT_DWELL_S) -> list[dict]:
     rows = []
     for energy in energies_j:
         cycle = fastest_cycle(energy, params)
+        dwelling = fastest_cycle(energy, params, dwell_s)
         row = {"energy_j": energy, "open_loop_per_min": cycle.per_min if cycle else 0.0,
+               "dwell_s": dwell_s, "open_loop_with_dwell_per_min": dwelling.per_min if dwelling else 0.0,
                "cycle_s": cycle.apex_time_s if cycle else None,
                "start_height_m": cycle.start_height_m if cycle else None,
                "return_after_impact_s": (cycle.return_time_s - cycle.impact_time_s) if cycle else None,
@@ -153,7 +172,8 @@ def limits(energies_j, params: PlantParams | None = None, progress=None) -> list
         rows.append(row)
         if progress is not None:
             progress(f"open loop: {energy:8.0f} J  cycle {row['cycle_s'] or 0:.3f} s = "
-                     f"{row['open_loop_per_min']:.1f}/min")
+                     f"{row['open_loop_per_min']:.1f}/min; resting {dwell_s:.2f} s on the workpiece "
+                     f"{row['open_loop_with_dwell_per_min']:.1f}/min")
     return rows
 
 

@@ -119,7 +119,7 @@ class PlannerConfig:
     strike: StrikeLimits = StrikeLimits()
     cycle: CycleLimits = CycleLimits()
     detector: DetectorSettings = DetectorSettings()
-    energy_learning_gain: float = 0.5
+    energy_learning_gain: float = 0.3
     lift_offset_gain: float = 0.5
     supply_pressure_pa: float | None = None  # None: the model's nominal pressure
 

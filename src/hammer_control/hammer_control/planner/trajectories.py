@@ -97,7 +97,7 @@ class CycleLimits:
     settle_s: float = 0.1  # hold at the lift height; the strike then waits for the ram to be there
     strike_lead_speed_mps: float = 14.0  # faster than the ram can fall: the valve saturates open
     strike_depth_m: float = 0.03  # how far below the workpiece top the strike reference ends
-    contact_dwell_s: float = 0.15  # rest on the workpiece after the impact (height measurement)
+    contact_dwell_s: float = 0.11  # rest on the workpiece after the impact (height measurement)
     impact_timeout_s: float = 0.4  # extra time after the predicted impact before a forced return
     # The fast return between blows (blow-move window, valve characteristic as
     # feedforward): accelerate, run at return_speed_mps (the full return opening gives

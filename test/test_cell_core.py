@@ -103,3 +103,44 @@ def test_results_dirs_and_latest_link(tmp_path):
     (other / "latest" / "planner.json").write_text("{}")
     out = new_results_dir(other)
     assert (out / "planner.json").exists() and (other / "latest").is_symlink()
+
+
+def test_continuous_blows_summary_scores_the_plant_energies_after_learning():
+    from hammer_control.cell.blows import LEARNING_BLOWS, BlowsRun
+    from hammer_msgs_py.adapters import BlowReport
+
+    period = 0.6
+    reports = [BlowReport(i, 1.0 + i * period, 24e3, 20e3, 0.8, 8.0, 0.17) for i in range(8)]
+    impacts = [23e3, 25e3, 24.5e3, 24.2e3, 23.8e3, 24.0e3, 24.4e3, 23.6e3]
+    run = BlowsRun(24e3, 100.0, reports, impacts)
+    assert run.achieved_per_min == pytest.approx(100.0)
+    scored = impacts[LEARNING_BLOWS:]  # the plant's, not the planner's estimates (20 kJ)
+    assert run.energy_mae_pct == pytest.approx(100 * sum(abs(e - 24e3) for e in scored) / 5 / 24e3)
+    mean = sum(scored) / 5
+    sigma = (sum((e - mean) ** 2 for e in scored) / 4) ** 0.5
+    assert run.energy_sigma_pct == pytest.approx(100 * sigma / 24e3)
+    assert "achieved 100.0/min" in run.line()
+
+
+def test_results_doc_shows_the_continuous_blows_and_the_blow_rate_table(tmp_path):
+    import json
+
+    from hammer_control.cell.report import write_csv
+    from hammer_control.cell.results_doc import render
+
+    write_csv([], tmp_path / "indices.csv")
+    (tmp_path / "blows.json").write_text(json.dumps({
+        "energy_j": 24e3, "requested_per_min": 99.3, "achieved_per_min": 98.9, "energy_mae_pct": 0.63,
+        "energy_sigma_pct": 0.94, "blows": 8}))
+    (tmp_path / "blows.png").write_bytes(b"")
+    row = {"energy_pct": 80.0, "fastest_accepted_per_min": 99.3, "achieved_per_min": 98.9,
+           "achieved_error_pct": -0.4, "energy_mae_pct": 0.99, "energy_sigma_pct": 0.87,
+           "open_loop_per_min": 145.3, "fraction_of_open_loop": 0.68, "open_loop_with_dwell_per_min": 112.6,
+           "fraction_of_open_loop_with_dwell": 0.88, "late_strikes": 2, "blows": 8,
+           "refused_rate_per_min": 104.3, "refusal": "at most 99.3 blows/min"}
+    (tmp_path / "planner.json").write_text(json.dumps({"energy_mae_pct": 0.6, "pass_height_error_mm": 0.3,
+                                                       "blow_rate": [row]}))
+    text = render(tmp_path, "img/results")
+    assert "requested **99.3/min**, achieved **98.9/min**" in text
+    assert "![blows.png](img/results/blows.png)" in text
+    assert "| 80 | 99.3 | >= 80 | 98.9 (-0.4 %) | 0.99 | 0.87 | 145.3 | 0.68 | 112.6 | 0.88 |" in text

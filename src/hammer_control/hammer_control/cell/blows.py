@@ -5,8 +5,10 @@ The whole graph (plant_sim with the cell's 180 mm billet, sensor_driver, control
 planner) runs in one process on simulated time, as in the experiments; the cell's own node
 sets the planner's program through its parameters, arms the controller and calls the
 strike service, then logs the controller status, the plant's truth and the blow reports
-(``/hammer/blows``) until the last blow.  No core is called directly.  The energies are the
-planner's own measurements in its reports (the blow detector's), as an HMI sees them.
+(``/hammer/blows``) until the last blow.  No core is called directly.  The energies scored
+are the plant's own kinetic energies at impact, from its evaluation topic
+``/hammer/plant/pressures`` (blow count and last blow energy), as the planner's evaluation
+scores them; the planner's own estimates (its reports) are kept beside them.
 """
 from __future__ import annotations
 
@@ -20,9 +22,9 @@ from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
 
 from hammer_msgs_py import ContractError, Services, Topics
-from hammer_msgs_py.adapters import BlowReport
+from hammer_msgs_py.adapters import BlowReport, PlantPressures
 from hammer_msgs_py.params_planner import PLANNER_PARAMS
-from hammer_msgs_py.qos import EVENT_QOS
+from hammer_msgs_py.qos import EVENT_QOS, SAMPLE_QOS
 from hammer_msgs_py.runtime import close_nodes, make_executor, spin_until
 
 from ..planner.energy_model import EnergyModelParams
@@ -42,6 +44,7 @@ class BlowsRun:
     energy_j: float
     requested_per_min: float
     blows: list[BlowReport] = field(default_factory=list)
+    impacts_j: list[float] = field(default_factory=list)  # the plant's, blow by blow
     time_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
     reference_m: np.ndarray = field(default_factory=lambda: np.zeros(0))
     truth_m: np.ndarray = field(default_factory=lambda: np.zeros(0))
@@ -54,7 +57,7 @@ class BlowsRun:
         return 60.0 * (len(times) - 2) / (times[-1] - times[1]) if len(times) >= 3 else 0.0
 
     def scored(self) -> list[float]:
-        return [b.delivered_energy_j for b in self.blows[LEARNING_BLOWS:]]
+        return self.impacts_j[LEARNING_BLOWS:]
 
     @property
     def energy_mae_pct(self) -> float:
@@ -71,27 +74,43 @@ class BlowsRun:
         return {"energy_j": self.energy_j, "requested_per_min": self.requested_per_min,
                 "achieved_per_min": self.achieved_per_min, "energy_mae_pct": self.energy_mae_pct,
                 "energy_sigma_pct": self.energy_sigma_pct, "blows": len(self.blows),
-                "delivered_j": [b.delivered_energy_j for b in self.blows],
+                "delivered_j": self.impacts_j,
+                "estimated_j": [b.delivered_energy_j for b in self.blows],
                 "blow_times_s": [b.sample_time_s for b in self.blows],
-                "source": "planner blow reports (/hammer/blows)"}
+                "source": "plant impact energies (/hammer/plant/pressures); times from the planner's "
+                          "blow reports (/hammer/blows)"}
 
     def line(self) -> str:
         return (f"continuous blows (ROS graph, lockstep): {self.energy_j / 1e3:.2f} kJ requested at "
                 f"{self.requested_per_min:.1f}/min, achieved {self.achieved_per_min:.1f}/min; energy "
                 f"MAE {self.energy_mae_pct:.2f} %, sigma {self.energy_sigma_pct:.2f} % (blows "
-                f"{LEARNING_BLOWS + 1}-{len(self.blows)}, planner's reports)")
+                f"{LEARNING_BLOWS + 1}-{len(self.blows)}, the plant's impact energies)")
 
 
 class _BlowListener:
+    """The planner's blow reports, and the plant's count and energy of its impacts."""
+
     def __init__(self, node) -> None:
         self.blows: list[BlowReport] = []
+        self.impacts_j: list[float] = []
+        self._plant_blows = 0
         node.create_subscription(Float64MultiArray, Topics.BLOWS, self._on_blow, EVENT_QOS)
+        node.create_subscription(Float64MultiArray, Topics.PLANT_PRESSURES, self._on_plant, SAMPLE_QOS)
 
     def _on_blow(self, msg) -> None:
         try:
             self.blows.append(BlowReport.from_msg(msg))
         except ContractError:
             pass
+
+    def _on_plant(self, msg) -> None:
+        try:
+            plant = PlantPressures.from_msg(msg)
+        except ContractError:
+            return
+        if plant.blow_count > self._plant_blows:
+            self._plant_blows = plant.blow_count
+            self.impacts_j.append(plant.last_blow_energy_j)
 
 
 def request() -> tuple[float, float]:
@@ -149,6 +168,7 @@ def run_continuous_blows(sample_rate_hz: float = 250.0, timeout_s: float = 300.0
         end_s = operator.last_sample_time_s
         run.loop_wall_s = time.perf_counter() - loop_start
         run.blows = list(listener.blows)
+        run.impacts_j = list(listener.impacts_j[:len(run.blows)])
         t, ref, truth, _, out = operator.log_from(start_s, end_s)
         run.time_s, run.reference_m, run.truth_m, run.output_ma = t + start_s, ref, truth, out
         return run
@@ -171,7 +191,8 @@ def blows_figure(run: BlowsRun, path) -> None:
     for blow in run.blows:
         x = blow.sample_time_s - t0
         ax_pos.plot([x], [blow.workpiece_height_m * 1e3], "rv", ms=7)
-        ax_pos.annotate(f"{blow.delivered_energy_j / 1e3:.1f} kJ", (x, blow.workpiece_height_m * 1e3),
+        energy = run.impacts_j[blow.blow_index] if blow.blow_index < len(run.impacts_j) else blow.delivered_energy_j
+        ax_pos.annotate(f"{energy / 1e3:.2f} kJ", (x, blow.workpiece_height_m * 1e3),
                         textcoords="offset points", xytext=(0, -16), ha="center", fontsize=8, color="r")
     ax_pos.set_ylabel("ram height above anvil (mm)")
     ax_pos.set_title(f"continuous blows: {run.energy_j / 1e3:.1f} kJ at {run.requested_per_min:.1f}/min "

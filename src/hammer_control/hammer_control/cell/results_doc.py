@@ -111,7 +111,7 @@ def render(results: Path, figure_dir_rel: str) -> str:
         out += ["## Continuous blows through the graph", "",
                 "The planner's program `continuous` at 80 % of its maximum blow on the billet and the "
                 "fastest rate it accepts, through the whole graph in lockstep (plant_sim, sensor_driver, "
-                "controller, planner; `cell/blows.py`, energies from the planner's blow reports):", "",
+                "controller, planner; `cell/blows.py`; energies: the plant's at impact, from `/hammer/plant/pressures`):", "",
                 f"- requested **{run['requested_per_min']:.1f}/min**, achieved **{run['achieved_per_min']:.1f}/min** "
                 f"(mean interval after the first of {run['blows']} blows) at {run['energy_j'] / 1e3:.2f} kJ",
                 f"- energy MAE **{run['energy_mae_pct']:.2f} %**, sigma **{run['energy_sigma_pct']:.2f} %** "

@@ -31,7 +31,9 @@ from .trajectories import (CycleLimits, RamTrajectory, blow_cycle, check_blow_ra
 
 RETURN_SETTLE_S = 0.05  # after a return's reference ends, let the ram come to rest
 CONTACT_HOLD_DEPTH_M = 0.02  # after an impact the reference holds this far below the old top
-FAST_CONTACT_HOLD_DEPTH_M = 0.015  # ... in the fast cycle, this far below where the ram landed
+# ... after a full-opening blow, this far below where the ram landed (3 mm let heavy blows
+# bounce and delayed the height measurement; 20 mm below the top kept the pilot at its end)
+FAST_CONTACT_HOLD_DEPTH_M = 0.015
 RETURN_BAND_M = 0.01  # the program ends when the ram is this close to its rest height
 RETURN_TIMEOUT_S = 3.0  # ... or this long after the return's reference ended
 SETTLE_CHECK_LEAD_S = 0.012  # check the ram is at rest this long before the strike
@@ -565,10 +567,10 @@ class BlowProgram:
             hold_m = max(min(self.detector.lowest_m, self.workpiece_height_m - CONTACT_HOLD_DEPTH_M), 0.0)
             window = ReferenceWindow.FORGING
             if self._setpoint.opening_fraction >= FULL_OPENING:
-                # A full-opening blow (the fast cycle's) presses only a little below where the ram landed: the pilot
-                # then rests near the closed band, not at the strike end of its stroke, and
-                # the return that follows starts at once; the blow-move window lets the
-                # feedforward open the return edge as the return's reference begins.
+                # A full-opening blow (the fast cycle's) presses a little below where the ram
+                # landed: the pilot then rests a few millimetres into the strike edge, not at
+                # the end of its stroke, so the return that follows starts at once; in the
+                # blow-move window the feedforward opens the return edge as it begins.
                 hold_m = max(self.detector.lowest_m - FAST_CONTACT_HOLD_DEPTH_M, 0.0)
                 window = ReferenceWindow.BLOW
             hold = hold_trajectory(hold_m, self.config.detector.contact_window_s)

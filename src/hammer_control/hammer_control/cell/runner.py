@@ -124,9 +124,11 @@ def build_graph(context, controller: ControllerSetup, *, initial_ram_height_m: f
                 plant_mode: str = "lockstep", sample_rate_hz: float = 250.0,
                 bag_path: Path | None = None, plant_overrides: dict | None = None,
                 workpiece_height_m: float = 0.0, clock_period_s: float = CELL_CLOCK_PERIOD_S,
-                with_planner: bool = True, composed: bool = False) -> list:
+                with_planner: bool = True, composed: bool = False,
+                planner_overrides: dict | None = None) -> list:
     """Instantiate the cell's nodes on ``context``: plant_sim, sensor_driver, controller,
-    the planner unless ``with_planner`` is false, and the recorder when ``bag_path`` is given.
+    the planner unless ``with_planner`` is false (with ``planner_overrides`` as its
+    parameters), and the recorder when ``bag_path`` is given.
     ``composed``: the driver and the controller as the control stack (the state handed over
     in-process, control_stack.py); false (the lockstep experiments' layout, whose results
     docs/RESULTS.md quotes): two nodes joined by /hammer/state.
@@ -165,8 +167,9 @@ def build_graph(context, controller: ControllerSetup, *, initial_ram_height_m: f
         nodes.append(SensorDriverNode(context=context, parameter_overrides=params(sim)))
         nodes.append(ControllerNode(context=context, parameter_overrides=params(ctl_values)))
     if with_planner:
-        nodes.append(PlannerNode(context=context, parameter_overrides=params(
-            dict(sim, workpiece_height_m=float(workpiece_height_m)) if workpiece_height_m > 0 else sim)))
+        planner_values = dict(sim, workpiece_height_m=float(workpiece_height_m)) if workpiece_height_m > 0 else dict(sim)
+        planner_values.update(planner_overrides or {})
+        nodes.append(PlannerNode(context=context, parameter_overrides=params(planner_values)))
     if bag_path is not None:
         from hammer_sensors.bag.recorder_node import BagRecorder
 

@@ -27,6 +27,8 @@ from pathlib import Path
 
 from procs import stop_all
 
+from hammer_msgs_py.runtime import NAME_CHECK_WAIT_S
+
 ROOT = Path(__file__).resolve().parents[1]
 SRC = [ROOT / "src" / p for p in ("hammer_msgs_py", "hammer_plant", "hammer_sensors", "hammer_control")]
 DURATION_S = float(os.environ.get("HAMMER_BENCH_REALTIME_S", "60"))
@@ -67,7 +69,9 @@ def _run(rate_hz: float, domain: int, layout: str = "separate") -> dict:
         report = Path(tmp) / "latency.json"
         period = 1.0 / rate_hz
         procs = _control_processes(layout, period, env)
-        time.sleep(3.0)  # the controller and driver are up before the plant starts sampling
+        # The controller and driver are up before the plant starts sampling: their imports,
+        # then the start-up check that their names are free (NAME_CHECK_WAIT_S).
+        time.sleep(3.0 + NAME_CHECK_WAIT_S)
         plant = subprocess.Popen(
             [sys.executable, "-m", "hammer_plant.plant_node", "--ros-args", "-p", "mode:=realtime",
              "-p", f"sample_rate_hz:={rate_hz}", "-p", f"latency_report_file:={report}",

@@ -176,3 +176,20 @@ def test_info_format(tmp_path):
     assert "Compression:       zstd" in text and "Compression mode:  message" in text
     assert "Topic: /y | Type: std_msgs/msg/Float64 | Count: 4" in text
     assert "Duration:          0.012000000s" in text
+
+
+@pytest.mark.parametrize("field, value", [
+    ("name", 0.5), ("name", "/a b#c"), ("type", ["std_msgs", "msg"]), ("type", 1.5),
+    ("type", "not a type")])
+def test_metadata_with_a_wrong_kind_of_value_is_a_damaged_bag(tmp_path, field, value):
+    """metadata.yaml that parses but names a topic or type with another kind of value (the
+    fuzzer's find: TypeErrors in info and play) is refused as a BagError naming it."""
+    import yaml
+
+    bag = write_bag(tmp_path / "bag", n=3)
+    path = bag / "metadata.yaml"
+    meta = yaml.safe_load(path.read_text())
+    meta["rosbag2_bagfile_information"]["topics_with_message_count"][0]["topic_metadata"][field] = value
+    path.write_text(yaml.safe_dump(meta))
+    with pytest.raises(BagError, match="metadata.yaml"):
+        BagReader(bag)

@@ -131,6 +131,17 @@ class Page:
         return path
 
 
+def too_fast_per_min(energy_j: float) -> float:
+    """A continuous rate the planner's rate check refuses at ``energy_j`` on its defaults: a
+    tenth above the fastest it accepts (its own function says which)."""
+    from hammer_control.cell.blows import PLANNER_DEFAULTS
+    from hammer_control.planner.energy_model import EnergyModelParams
+    from hammer_control.planner.settings import fastest_rate_per_min, planner_config
+
+    config = planner_config(PLANNER_DEFAULTS, EnergyModelParams())
+    return 1.1 * fastest_rate_per_min(config, energy_j, PLANNER_DEFAULTS["workpiece_height_m"])
+
+
 def refused_alike(page: Page, client: CellClient, before: dict, **fields: str) -> str:
     """Submit ``fields`` from the page: refused with the reason the planner gives for the
     same values set directly, and nothing of the planner's changed."""
@@ -173,7 +184,7 @@ def test_operator_page_drives_the_realtime_cell(processes, client, tmp_path):
         refused_alike(page, client, before, energy_j="twelve")
         refused_alike(page, client, before, energy_j="200000")  # above the contract's 100 kJ
         shown = refused_alike(page, client, before, program="continuous", energy_j="12000",
-                              blow_rate_per_min="80")  # faster than the cycle at 12 kJ
+                              blow_rate_per_min=f"{too_fast_per_min(ENERGY_J):.1f}")
         assert "blows/min" in shown, shown
         page.fill(program="single", energy_j="12000", blow_rate_per_min=str(before["blow_rate_per_min"]))
         assert page.press("apply").startswith("planner: ok"), page.text("reply")

@@ -177,6 +177,22 @@ def test_a_second_controller_of_the_same_name_is_refused_at_start_up(ros_context
         holder.destroy_node()
 
 
+@pytest.mark.slow
+def test_the_control_stack_is_refused_while_either_of_its_names_is_taken(ros_context, tmp_path):
+    import rclpy
+
+    holder = rclpy.create_node("sensor_driver", context=ros_context)
+    procs = Processes(tmp_path)
+    try:
+        proc = procs.ros2_run("hammer_control", "control_stack")
+        assert proc.wait(timeout=60) == 3
+        log = procs.logs()
+        assert "refused: a node named /sensor_driver is already running" in log, log
+    finally:
+        procs.stop()
+        holder.destroy_node()
+
+
 def test_amplifier_command_timeout_validated(ros_context):
     for bad in (0.0, -1.0, math.nan, 11.0):
         with pytest.raises(ContractError, match="amplifier_command_timeout_s"):

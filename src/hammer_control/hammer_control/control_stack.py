@@ -17,6 +17,7 @@ import sys
 
 from hammer_sensors.driver_node import SensorDriverNode
 
+from hammer_msgs_py.names import Nodes
 from hammer_msgs_py.runtime import run_node
 
 from .controller_node import ControllerNode
@@ -40,7 +41,8 @@ def main(argv=None) -> int:
                     description="Sensor driver and ram position controller composed in one "
                                 "process: A/D frames -> /hammer/state (published) -> valve "
                                 "command, the state handed over in-process.",
-                    argv=argv, control_path=lambda node: True)
+                    argv=argv, control_path=lambda node: True,
+                    unique_name=(Nodes.SENSOR_DRIVER, Nodes.CONTROLLER))
 
 
 if __name__ == "__main__":

@@ -420,6 +420,7 @@ class ControllerNode(Node):
             ok, message = True, "already armed"     # idempotent: no reset of the law
         elif request.data and self.state_clock.disagreement_s is not None:
             ok, message = False, self._state_clock_problem(self.state_clock.disagreement_s)
+            self._refuse("arm_refused", f"arm refused: {message}")
         elif request.data and self.writers.conflict:
             ok, message = False, self.writers.reason()
             self._refuse("arm_refused", f"arm refused: {message}")

@@ -435,6 +435,11 @@ class ReferenceTrajectory:
         return msg
 
     @classmethod
+    def from_bytes(cls, raw: bytes) -> "ReferenceTrajectory":
+        """From a serialized message (a raw subscription), with the checks of ``from_msg``."""
+        return cls.from_msg(wire.deserialize(raw, JointTrajectory, "ReferenceTrajectory"))
+
+    @classmethod
     def from_msg(cls, msg: JointTrajectory) -> "ReferenceTrajectory":
         if list(msg.joint_names) != list(REFERENCE_JOINTS):
             raise ContractError("ReferenceTrajectory.joint_names", list(msg.joint_names),

@@ -410,7 +410,7 @@ def run_node(make_node: Callable[[argparse.Namespace], object], *, prog: str, de
              add_arguments: Callable[[argparse.ArgumentParser], None] | None = None,
              executor_kind: str | None = None,
              control_path: Callable[[object], bool] | None = None,
-             unique_name: str | None = None) -> int:
+             unique_name: str | Sequence[str] | None = None) -> int:
     """Parse arguments, start rclpy, spin the node until SIGINT/SIGTERM, shut down cleanly.
 
     ``make_node(args)`` builds the node (or a list of nodes, composed on one executor) after
@@ -418,9 +418,9 @@ def run_node(make_node: Callable[[argparse.Namespace], object], *, prog: str, de
     ``close()``; it is called on the way out whatever ended the spin.  Bad start-up
     parameters (ContractError) end the process with exit code 2 and a one-line reason.
     ``control_path(node)`` true: the node asks for SCHED_FIFO at CONTROL_PATH_RT_PRIORITY
-    unless $HAMMER_RT_PRIORITY says otherwise.  ``unique_name``: the node's default name;
-    if a node of that name (after remapping) is already on the graph, the process ends
-    before creating its node, with exit code 3 and the reason.
+    unless $HAMMER_RT_PRIORITY says otherwise.  ``unique_name``: the node's default name (or
+    the names of the nodes composed); if a node of that name (after remapping) is already on
+    the graph, the process ends before creating its node, with exit code 3 and the reason.
     """
     args, argv = parse_args(prog, description, argv, add_arguments)
     try:
@@ -443,7 +443,8 @@ def run_node(make_node: Callable[[argparse.Namespace], object], *, prog: str, de
     code = 0
     try:
         if unique_name is not None:
-            taken = taken_node_names([unique_name], stop=stop)
+            names = [unique_name] if isinstance(unique_name, str) else list(unique_name)
+            taken = taken_node_names(names, stop=stop)
             if taken:
                 print(name_taken_message(prog, taken), file=sys.stderr)
                 return 3

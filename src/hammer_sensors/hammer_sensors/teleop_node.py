@@ -20,7 +20,7 @@ import sys
 
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.serialization import deserialize_message, serialize_message
+from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState, Joy
 from std_msgs.msg import Empty
 from trajectory_msgs.msg import JointTrajectory
@@ -69,7 +69,8 @@ class HandleTeleopNode(Node):
         self.mapper = KeyboardMapper(config) if self.keyboard_mode else JoyMapper(config)
         self.report = DiagnosticReport(name=f"{self.get_name()}: operating handle teleop")
         for counter in ("joy_received", "joy_refused", "states_refused", "setpoints",
-                        "blow_requests", "keys", "foreign_references", "yields"):
+                        "blow_requests", "keys", "foreign_references", "foreign_references_refused",
+                        "yields"):
             self.report.counters[counter] = 0
         self.last_refusal = ""
         self._last_refusal_s = -math.inf
@@ -181,11 +182,12 @@ class HandleTeleopNode(Node):
             return
         self.report.count("foreign_references")
         try:
-            window = deserialize_message(raw, JointTrajectory).header.frame_id
-        except Exception:  # noqa: BLE001 - unreadable: the controller refuses it anyway
+            window = ReferenceTrajectory.from_bytes(raw).window
+        except ContractError as err:  # the controller refuses it too: it takes the ram from no one
+            self._refused(self._now_s(), "foreign_references_refused", f"another node's reference refused: {err}")
             return
-        if window == ReferenceWindow.FORGING or self.tick_state != ENGAGED or self.yielded_to:
-            return  # the planner's (it yields to the handle), or this handle is not sending
+        if window != ReferenceWindow.TRACKING or self.tick_state != ENGAGED or self.yielded_to:
+            return  # the planner's (forging or blow window: it yields to the handle), or this handle is not sending
         me = Writer(self.get_name(), self.get_namespace())
         self.yielded_to = names_text([w for w in poll_writers(self, Topics.REFERENCE) if w != me])
         self.report.count("yields")

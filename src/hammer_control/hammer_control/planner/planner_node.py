@@ -49,7 +49,8 @@ from .settings import build_program, check_request, planner_config
 _COUNTERS = ("states", "states_refused", "strikes_accepted", "requests_refused", "blows",
              "references_published", "missed_blows", "strike_delays", "late_strikes", "stops",
              "publish_errors", "blow_requests", "statuses", "statuses_refused", "programs_aborted",
-             "statuses_refused_clock", "foreign_references")
+             "statuses_refused_clock", "foreign_references",
+             "foreign_references_refused")
 # Other writers' references as they come from now on: volatile, so a reference another
 # node sent long ago (the topic is transient-local) does not count as one sent now.
 _WATCH_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
@@ -220,6 +221,11 @@ class PlannerNode(Node):
     def _on_reference(self, raw: bytes) -> None:
         """Another node's reference: the planner yields (the handle wins over a program)."""
         if self._own_references.is_own(raw):
+            return
+        try:
+            ReferenceTrajectory.from_bytes(raw)
+        except ContractError as err:  # the controller refuses it too: it takes the ram from no one
+            self._refuse("foreign_references_refused", f"another node's reference refused: {err}")
             return
         self.other_writers.foreign(time.monotonic())
         self.report.count("foreign_references")

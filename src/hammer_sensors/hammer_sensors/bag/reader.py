@@ -5,6 +5,8 @@ source (``read_messages``).  No rclpy here.
 """
 from __future__ import annotations
 
+import re
+
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterable, Iterator
@@ -65,6 +67,30 @@ def check_bag_path(path: str | Path) -> Path:
     return path
 
 
+# What metadata.yaml may name: a ROS topic (tokens of letters, digits and underscores, none
+# starting with a digit) and a message type (package/msg/Name). A file that parses but holds
+# another type of value (a number, a list) is a damaged bag, not a crash in its readers.
+_TOPIC_NAME = re.compile(r"^/?[A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*$")
+_MSGTYPE = re.compile(r"^[A-Za-z][A-Za-z0-9_]*/(msg|srv|action)/[A-Za-z][A-Za-z0-9_]*$")
+
+
+def _check_connections(reader) -> None:
+    """Every topic's name and type well formed, counts and times whole numbers (ValueError)."""
+    for conn in reader.connections:
+        if not isinstance(conn.topic, str) or not _TOPIC_NAME.match(conn.topic):
+            raise ValueError(f"topic name {conn.topic!r} in metadata.yaml is not a ROS topic name")
+        if not isinstance(conn.msgtype, str) or not _MSGTYPE.match(conn.msgtype):
+            raise ValueError(f"message type {conn.msgtype!r} of {conn.topic} in metadata.yaml "
+                             "is not package/msg/Name")
+        if not isinstance(conn.msgcount, int) or isinstance(conn.msgcount, bool) or conn.msgcount < 0:
+            raise ValueError(f"message count {conn.msgcount!r} of {conn.topic} in metadata.yaml")
+    if reader.message_count:
+        for name in ("start_time", "end_time"):
+            value = getattr(reader, name)
+            if not isinstance(value, int) or isinstance(value, bool):
+                raise ValueError(f"{name} {value!r} in metadata.yaml is not a whole number of ns")
+
+
 class BagReader:
     """An open bag: ``info``, ``connections`` and ``messages()``; use as a context manager."""
 
@@ -90,6 +116,7 @@ class BagReader:
         meta = yaml.safe_load((self.path / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
         storage = str(meta["storage_identifier"])
         paths = [self.path / Path(p).name for p in meta["relative_file_paths"]]
+        _check_connections(reader)
         counts: dict[str, int] = {}
         for conn in reader.connections:
             counts[conn.topic] = counts.get(conn.topic, 0) + conn.msgcount

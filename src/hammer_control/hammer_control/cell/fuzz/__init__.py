@@ -1,4 +1,4 @@
-"""Seeded fuzzer of every input of the cell (docs/FUZZING.md).
+"""Seeded fuzzer of every input of the cell (docs/RELIABILITY.md, "Fuzzing every input").
 
 ``run_fuzz(seed, inputs)`` feeds ``inputs`` corrupted inputs to the code that takes them:
 the nodes' subscription callbacks, parameter and service handlers (nodes built in-process),

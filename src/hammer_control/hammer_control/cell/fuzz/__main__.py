@@ -14,7 +14,7 @@ def _parser() -> argparse.ArgumentParser:
         prog="python -m hammer_control.cell.fuzz",
         description="Seeded fuzzer of every input of the cell: subscriptions, parameters, "
                     "services and files in-process, then a sample on the live graph "
-                    "(docs/FUZZING.md). Exit code 0 without crashes, 1 with any.")
+                    "(docs/RELIABILITY.md, 'Fuzzing every input'). Exit code 0 without crashes, 1 with any.")
     parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     parser.add_argument("--inputs", type=int, default=10000,
                         help="inputs in total, the graph sample's included (default 10000)")

@@ -16,9 +16,9 @@ from typing import Callable
 
 REFUSED = "refused"
 ACCEPTED = "accepted"
-# Crashes inside these source folders are reported as known, not fixed here: the bag
-# tools are being rewritten (docs/FUZZING.md).
-KNOWN_CRASH_PATHS = ("/hammer_sensors/bag/",)
+# Crashes inside these source folders are reported as known (a part being rewritten, whose
+# crashes are tracked elsewhere); none today: every crash counts.
+KNOWN_CRASH_PATHS: tuple[str, ...] = ()
 MAX_CRASH_REPORTS = 10
 
 

@@ -17,12 +17,14 @@ from hammer_msgs_py import contract
 from hammer_msgs_py.names import Nodes, Topics
 from hammer_msgs_py.qos import PROFILES
 from hammer_msgs_py.runtime import private_context
+from rclpy.impl.implementation_singleton import rclpy_implementation
 
 from .core import REFUSED, Defect, Target, Trial, target_rng
 from .messages import contract_refuses, mutate_message, valid_example
 from .nodes import IGNORED_TOPICS
 from .values import mutate_bytes
 
+RCLError = rclpy_implementation.RCLError
 DIAGNOSTICS_PERIOD_S = 0.1
 START_TIMEOUT_S = 30.0
 REFUSAL_TIMEOUT_S = 15.0
@@ -183,7 +185,10 @@ def _graph_trial(executor, probe: GraphProbe, topic: str, rng: random.Random, st
         before = {name: probe.refusals[name] for name in subscribers}
         reports = dict(probe.reports)
         samples = dict(probe.samples)
-        publisher.publish(data)
+        try:
+            publisher.publish(data)
+        except RCLError:  # bytes the middleware itself will not carry: no node can receive them
+            return REFUSED
         refused = _spin_until(executor, lambda: all(probe.refusals[n] > before[n] for n in subscribers),
                               REFUSAL_TIMEOUT_S, every=lambda: publisher.publish(data))
         if not refused:

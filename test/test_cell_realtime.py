@@ -91,7 +91,8 @@ def blows_rearming(client: CellClient, want: int, timeout_s: float, **program) -
     return rearms
 
 
-def strike_and_blow_on(client: CellClient, processes: Processes, first_blow_rel: float = 0.05) -> None:
+def strike_and_blow_on(client: CellClient, processes: Processes, first_blow_rel: float = 0.05,
+                       continuous_blows: int = CONTINUOUS_BLOWS) -> None:
     wait_until_up(client)
     ok, message = client.arm(timeout_s=60.0)
     assert ok, message
@@ -103,9 +104,9 @@ def strike_and_blow_on(client: CellClient, processes: Processes, first_blow_rel:
 
     assert client.wait(lambda: planner_idle(client), 10.0)
     continuous = dict(program="continuous", energy_j=CONTINUOUS_ENERGY_J,
-                      blow_rate_per_min=CONTINUOUS_RATE_PER_MIN, blow_count=CONTINUOUS_BLOWS)
-    seconds = CONTINUOUS_BLOWS * 60.0 / CONTINUOUS_RATE_PER_MIN + 60.0
-    blows_rearming(client, CONTINUOUS_BLOWS, seconds, **continuous)
+                      blow_rate_per_min=CONTINUOUS_RATE_PER_MIN, blow_count=continuous_blows)
+    seconds = continuous_blows * 60.0 / CONTINUOUS_RATE_PER_MIN + 60.0
+    blows_rearming(client, continuous_blows, seconds, **continuous)
     energies = [b.delivered_energy_j for b in client.blows[1:]]
     assert all(e > 0.5 * CONTINUOUS_ENERGY_J for e in energies), energies
     # Blow to blow they scatter by several per cent on the wall clock (5250-6441 J seen);
@@ -154,7 +155,8 @@ def test_plant_and_control_stack_in_two_processes_strike(processes, client):
     processes.ros2_run("hammer_plant", "plant_sim", "--ros-args", "-p", "mode:=realtime")
     processes.ros2_run("hammer_control", "control_stack", "--ros-args", "-p", "controller:state_timeout_s:=0.1")
     processes.ros2_run("hammer_control", "planner")
-    strike_and_blow_on(client, processes)
+    # Five continuous blows: the twenty of the walk-through are the two tests' above.
+    strike_and_blow_on(client, processes, continuous_blows=5)
 
 
 def cellctl(client: CellClient, *args: str) -> str:

@@ -97,3 +97,30 @@ def spin_for(executor, duration_s: float, step_s: float = 0.01) -> None:
     deadline = time.monotonic() + duration_s
     while time.monotonic() < deadline:
         executor.spin_once(timeout_sec=step_s)
+
+
+@pytest.fixture
+def processes(tmp_path):
+    """Installed executables started as `ros2 run` would (test/installed.py), all stopped
+    after the test, their logs printed."""
+    from installed import Processes
+
+    procs = Processes(tmp_path)
+    try:
+        yield procs
+    finally:
+        procs.stop()
+        print(procs.logs())
+
+
+@pytest.fixture
+def client(ros_context, executor):
+    """A CellClient (hammer_control.cell.client) on a node of this test: the cell driven
+    through the contract only, as cellctl or an HMI would."""
+    import rclpy
+
+    from hammer_control.cell.client import CellClient
+
+    node = rclpy.create_node("cell_test_client", context=ros_context)
+    executor.add_node(node)
+    return CellClient(node, executor)

@@ -10,7 +10,6 @@ import subprocess
 import time
 
 import pytest
-import rclpy
 
 from hammer_control.cell.client import CellClient
 from hammer_msgs_py import Nodes
@@ -20,23 +19,6 @@ SINGLE_ENERGY_J = 12000.0  # the planner's default
 CONTINUOUS_BLOWS = 20
 CONTINUOUS_ENERGY_J = 6000.0
 CONTINUOUS_RATE_PER_MIN = 60.0
-
-
-@pytest.fixture
-def processes(tmp_path):
-    procs = Processes(tmp_path)
-    try:
-        yield procs
-    finally:
-        procs.stop()
-        print(procs.logs())
-
-
-@pytest.fixture
-def client(ros_context, executor):
-    node = rclpy.create_node("realtime_cell_test", context=ros_context)
-    executor.add_node(node)
-    return CellClient(node, executor)
 
 
 def planner_idle(client: CellClient) -> bool:

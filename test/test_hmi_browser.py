@@ -19,14 +19,12 @@ import urllib.request
 from pathlib import Path
 
 import pytest
-import rclpy
 
 import browser
 from hammer_control.cell.client import CellClient
 from hammer_control.hmi.core import PLANNER_READ
 from hammer_msgs_py import Nodes
 from hammer_msgs_py.adapters import BlowReport
-from installed import Processes
 
 pytestmark = pytest.mark.skipif(browser.missing() is not None, reason=str(browser.missing()))
 
@@ -35,23 +33,6 @@ ENERGY_J = 12000.0
 # The targets of the issue, checked here at the median of the run (worst case: bench_hmi).
 MIN_REDRAW_HZ = 10.0
 MAX_VIEW_LAG_S = 0.5
-
-
-@pytest.fixture
-def processes(tmp_path):
-    procs = Processes(tmp_path)
-    try:
-        yield procs
-    finally:
-        procs.stop()
-        print(procs.logs())
-
-
-@pytest.fixture
-def client(ros_context, executor):
-    node = rclpy.create_node("hmi_browser_test", context=ros_context)
-    executor.add_node(node)
-    return CellClient(node, executor)
 
 
 def spin(client: CellClient):

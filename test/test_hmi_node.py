@@ -14,24 +14,7 @@ import rclpy
 from hammer_control.cell.client import CellClient
 from hammer_msgs_py import Nodes
 from hammer_msgs_py.diagnostics import WARN, level_of
-from installed import Processes, executable_path, install_env
-
-
-@pytest.fixture
-def processes(tmp_path):
-    procs = Processes(tmp_path)
-    try:
-        yield procs
-    finally:
-        procs.stop()
-        print(procs.logs())
-
-
-@pytest.fixture
-def client(ros_context, executor):
-    node = rclpy.create_node("hmi_node_test", context=ros_context)
-    executor.add_node(node)
-    return CellClient(node, executor)
+from installed import executable_path, install_env
 
 
 def run_hmi(*args: str) -> subprocess.CompletedProcess:

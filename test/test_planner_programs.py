@@ -236,3 +236,49 @@ def test_a_fast_cycle_never_strikes_before_the_ram_is_where_the_energy_needs_it(
                               CONFIG.supply_pressure_pa, blow.strike_velocity_mps).energy_j
         assert energy == pytest.approx(blow.model_energy_j)
         assert energy >= (1.0 - STRIKE_ENERGY_TOLERANCE) * blow.command_energy_j
+
+
+def _planner_dies(policy, last_words, after_s: float = 5.0):
+    """Run ``policy`` until the planner's event ``last_words`` is out, then let the loop run on
+    ``after_s`` with nobody updating the program (a planner killed at that point)."""
+    loop = ClosedLoop(ram_height_m=0.9, workpiece_height_m=0.18)
+    program = BlowProgram(CONFIG, policy, 0.18)
+    event = program.start(loop.sample())
+    loop.apply(event.trajectory)
+    while not last_words(program, event):
+        assert not event.finished and loop.plant.truth.time_s < 30.0
+        loop.step()
+        event = program.update(loop.sample())
+        if event.trajectory is not None:
+            loop.apply(event.trajectory)
+    blows = loop.plant.truth.blow_count
+    end = loop.plant.truth.time_s + after_s
+    while loop.plant.truth.time_s < end:
+        loop.step()
+    return loop, blows
+
+
+def _holds_on_the_workpiece(program, event):
+    return event.trajectory is not None and event.trajectory.trajectory.phases[0] == "hold" \
+        and program.detector.in_contact
+
+
+def _sends_a_timed_return(program, event):
+    return event.blow is not None and program.phase == "approach"
+
+
+@pytest.mark.parametrize("policy,last_words", [
+    (SingleBlow(12e3), _holds_on_the_workpiece),
+    (ContinuousBlows(6e3, rate_per_min=20.0, blow_count=5), _holds_on_the_workpiece),
+    (ContinuousBlows(0.9 * CONFIG.max_energy_j(0.18), rate_per_min=30.0, blow_count=5), _holds_on_the_workpiece),
+    (ContinuousBlows(6e3, rate_per_min=20.0, blow_count=5), _sends_a_timed_return),
+], ids=["single-contact", "continuous-contact", "continuous-full-opening-contact", "continuous-slack"])
+def test_a_planner_gone_mid_program_leaves_the_ram_above_the_workpiece_at_rest(policy, last_words):
+    """The last reference a planner sends ends clear of the workpiece: the contact hold with
+    its own return, a timed return with its own end above the lift height. The controller
+    follows it to the end and holds; nothing strikes again."""
+    loop, blows = _planner_dies(policy, last_words, after_s=3.0 + 60.0 / 20.0)
+    truth = loop.plant.truth
+    assert truth.ram_height_m > truth.workpiece_height_m + 0.1
+    assert abs(truth.ram_velocity_mps) < 0.01
+    assert truth.blow_count == blows  # no blow struck without the planner

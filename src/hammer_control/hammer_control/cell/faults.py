@@ -65,10 +65,12 @@ SCENARIOS = (
              "a crashed controller leaves the valve to the amplifier's own timeout, which lifts the ram",
              proc.controller_sigkill_mid_strike, P, True),
     Scenario("planner_killed_mid_program", "processes",
-             "planner SIGKILLed during a continuous program: the controller stays armed, follows the last reference "
-             "to its end and holds; the ram comes to rest above the billet; no other node exits; a restarted "
-             "planner strikes again",
-             "the planner is off the control path: losing it mid-program leaves the ram held, not dropped",
+             "planner SIGKILLed during a continuous program (30/min): the controller stays armed, follows the last "
+             "reference to its end and holds; every reference the planner sends ends clear of the billet (a "
+             "contact hold returns by itself after the detector's window and the slack to the next slot), so the "
+             "ram comes to rest above the billet within 10 s; no other node exits; a restarted planner strikes again",
+             "the planner is off the control path: losing it mid-program leaves the ram held above the workpiece, "
+             "not dropped and not pressed on it",
              proc.planner_killed_mid_program, P),
     *(Scenario(f"restart_{name}", "processes",
                f"{name} stopped (SIGTERM) and restarted: no other node exits; after a re-arm the cell strikes a "

@@ -261,8 +261,12 @@ def planner_killed_mid_program() -> Outcome:
         raise RuntimeError(f"strike refused: {message}")
     first = cell.wait(lambda: len(cell.client.blows) >= 1, 30.0)
     cell.wait(lambda: False, 0.5)
+    t_kill = time.monotonic()
     cell.kill(Nodes.PLANNER)
-    rest = cell.wait(lambda: abs(cell.ram_velocity_mps()) < 0.02, 10.0)
+    # The last reference ends clear of the billet: a contact hold returns by itself after
+    # the detector's window and the slack to the next slot (2 s at 30/min).
+    rest = cell.wait(lambda: cell.ram_m() > 0.2 and abs(cell.ram_velocity_mps()) < 0.02, 10.0)
+    up_s = time.monotonic() - t_kill
     cell.wait(lambda: False, 1.0)
     still = abs(cell.ram_velocity_mps()) < 0.02
     armed = cell.armed()
@@ -276,7 +280,8 @@ def planner_killed_mid_program() -> Outcome:
     checks = {"a blow before the kill": first, "ram comes to rest": rest and still,
               "controller stays armed": armed, "ram above the billet": ram_m > 0.2,
               "restarted planner strikes again": again}
-    measured = (f"killed after {blows} blow(s); ram at rest {rest and still} at {ram_m:.3f} m, controller armed "
+    measured = (f"killed after {blows} blow(s); ram at rest {rest and still} at {ram_m:.3f} m "
+                f"{up_s:.1f} s after the kill, controller armed "
                 f"{armed}; graph clear after {clear_s:.1f} s; restarted planner: strike '{message}', blow: {again}")
     return Outcome(measured, checks, None, crashed, {"graph_clear_s": round(clear_s, 1)})
 

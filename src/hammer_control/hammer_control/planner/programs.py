@@ -26,7 +26,7 @@ from .energy_model import (EnergyModelParams, StrikeLimits, StrikeSetpoint, inve
 from .errors import RequestRefused, require_finite, require_range
 from .learning import DeformationLearner, EnergyLearner, LiftOffsetLearner
 from .trajectories import (CycleLimits, RamTrajectory, blow_cycle, check_blow_rate,
-                           cycle_busy_time_s, fast_return, hold_trajectory, return_trajectory,
+                           cycle_busy_time_s, contact_hold, fast_return, hold_trajectory, return_trajectory,
                            time_to_reach_s)
 
 RETURN_SETTLE_S = 0.05  # after a return's reference ends, let the ram come to rest
@@ -34,6 +34,9 @@ CONTACT_HOLD_DEPTH_M = 0.02  # after an impact the reference holds this far belo
 # ... after a full-opening blow, this far below where the ram landed (3 mm let heavy blows
 # bounce and delayed the height measurement; 20 mm below the top kept the pilot at its end)
 FAST_CONTACT_HOLD_DEPTH_M = 0.015
+# The contact hold outlasts the planner's next move by at least this much before its own
+# return lifts the ram: the move replaces it long before, unless the planner is gone.
+CONTACT_HOLD_MARGIN_S = 0.25
 RETURN_BAND_M = 0.01  # the program ends when the ram is this close to its rest height
 RETURN_TIMEOUT_S = 3.0  # ... or this long after the return's reference ended
 SETTLE_CHECK_LEAD_S = 0.012  # check the ram is at rest this long before the strike
@@ -573,7 +576,7 @@ class BlowProgram:
                 # blow-move window the feedforward opens the return edge as it begins.
                 hold_m = max(self.detector.lowest_m - FAST_CONTACT_HOLD_DEPTH_M, 0.0)
                 window = ReferenceWindow.BLOW
-            hold = hold_trajectory(hold_m, self.config.detector.contact_window_s)
+            hold = contact_hold(hold_m, self._contact_hold_s(), self._rest_height_m, self.config.cycle)
             return ProgramEvent(trajectory=TimedTrajectory(sample.time_s, hold, window))
         if elapsed > self._cycle.return_start_s and not self._settling:
             # No impact seen: the cycle's own return is already lifting the ram; end safely.
@@ -585,6 +588,13 @@ class BlowProgram:
             self._phase_end_s = self._cycle_start_s + self._cycle.trajectory.duration_s + RETURN_SETTLE_S
             return ProgramEvent(message=self.message)
         return ProgramEvent()
+
+    def _contact_hold_s(self) -> float:
+        """How long the ram rests on the workpiece unless the planner moves it on: through
+        the detector's window and, at a blow rate, the slack to the next slot (a fast
+        cycle's return is timed to start there, up to one period after this strike)."""
+        slack = self._period_s if self._period_s is not None else 0.0
+        return self.config.detector.contact_window_s + slack + CONTACT_HOLD_MARGIN_S
 
     def _wait_hold(self) -> RamTrajectory:
         """Hold just beyond the lift height, on the far side from the ram."""

@@ -332,6 +332,20 @@ def hold_trajectory(position_m: float, duration_s: float) -> RamTrajectory:
     return b.build()
 
 
+def contact_hold(position_m: float, duration_s: float, return_to_m: float, limits: CycleLimits
+                 ) -> RamTrajectory:
+    """Rest on the workpiece at ``position_m`` for ``duration_s``, then return to ``return_to_m``.
+
+    The planner replaces it with its next move (after measuring the blow, or at the next
+    blow's slot); the return at its end is for a planner that never does (killed, hung,
+    cut off), so that the ram does not stay pressed on the workpiece.
+    """
+    b = _Builder(0.0, position_m)
+    b.to("hold", max(duration_s, 1e-3), position_m)
+    b.to("return", max(move(position_m, return_to_m, limits), 1e-3), return_to_m)
+    return b.build()
+
+
 def paper_profile(name: str, duration_s: float, sample_period_s: float = PAPER_SAMPLE_PERIOD_S
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The paper's reference profiles, sampled: (times_s, positions_m, velocities_mps).

@@ -13,15 +13,9 @@ from __future__ import annotations
 
 import json
 import os
-import subprocess
-import sys
 import time
-from pathlib import Path
 
-from procs import stop_all
-
-ROOT = Path(__file__).resolve().parents[1]
-SRC = [ROOT / "src" / p for p in ("hammer_msgs_py", "hammer_plant", "hammer_sensors", "hammer_control")]
+from procs import fastest_default_rate_per_min, realtime_cell
 STRIKE_S = float(os.environ.get("HAMMER_BENCH_STRIKE_S", "60"))
 HOLD_S = float(os.environ.get("HAMMER_BENCH_HOLD_S", "30"))
 ENERGY_J = 12000.0
@@ -48,33 +42,11 @@ def _rearm(client) -> None:
 
 
 def bench_cell_strike() -> dict:
-    for path in SRC:
-        sys.path.insert(0, str(path))
-    import rclpy
-
     from hammer_control.cell.client import CellClient
-    from hammer_control.planner.energy_model import EnergyModelParams
-    from hammer_control.planner.settings import fastest_rate_per_min, planner_config
     from hammer_msgs_py import Nodes, Services
-    from hammer_msgs_py.params_planner import PLANNER_PARAMS
-    from hammer_msgs_py.runtime import make_executor
 
-    defaults = {p.name: p.default for p in PLANNER_PARAMS}
-    rate = fastest_rate_per_min(planner_config(defaults, EnergyModelParams()), ENERGY_J,
-                                defaults["workpiece_height_m"])
-    domain = 100 + (os.getpid() + 7) % 100  # a domain of its own, away from the tests' 10-99
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join(map(str, SRC)), ROS_DOMAIN_ID=str(domain),
-               ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    env.pop("HAMMER_RT_PRIORITY", None)
-    env.pop("HAMMER_CPU_AFFINITY", None)
-    cell = subprocess.Popen([sys.executable, "-m", "hammer_control.cell.main", "--realtime"], env=env,
-                            stdout=subprocess.DEVNULL)
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=domain)
-    executor = make_executor(context)
-    node = rclpy.create_node("bench_cell_strike", context=context)
-    executor.add_node(node)
-    try:
+    rate = fastest_default_rate_per_min(ENERGY_J)
+    with realtime_cell("bench_cell_strike", 7) as (node, executor):
         client = CellClient(node, executor)
         # The floor starts once the planner's process is up: its start-up (imports, DDS
         # discovery) shares the two cores, and is not what is measured.
@@ -115,12 +87,6 @@ def bench_cell_strike() -> dict:
             "max_sample_gap_vs_hold": round(strikes["max_sample_gap_ms"] / hold["max_sample_gap_ms"], 2),
             "mean_delivered_energy_j": round(sum(energies) / len(energies), 1) if energies else None,
         }}
-    finally:
-        executor.remove_node(node)
-        node.destroy_node()
-        executor.shutdown()
-        rclpy.try_shutdown(context=context)
-        stop_all([cell])
 
 
 if __name__ == "__main__":

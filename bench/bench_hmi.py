@@ -16,15 +16,9 @@ from __future__ import annotations
 
 import json
 import os
-import subprocess
 import sys
-import time
-from pathlib import Path
 
-from procs import stop_all
-
-ROOT = Path(__file__).resolve().parents[1]
-SRC = [ROOT / "src" / p for p in ("hammer_msgs_py", "hammer_plant", "hammer_sensors", "hammer_control")]
+from procs import ROOT, fastest_default_rate_per_min, realtime_cell
 WATCH_S = float(os.environ.get("HAMMER_BENCH_HMI_S", "30"))
 WARMUP_S = 3.0
 ENERGY_J = 12000.0
@@ -33,38 +27,17 @@ MAX_VIEW_LAG_S = 0.5
 
 
 def bench_hmi() -> dict:
-    for path in (*SRC, ROOT / "test"):
-        sys.path.insert(0, str(path))
-    import rclpy
-
+    sys.path.insert(0, str(ROOT / "test"))
     import browser
     from hammer_control.cell.client import CellClient
-    from hammer_control.planner.energy_model import EnergyModelParams
-    from hammer_control.planner.settings import fastest_rate_per_min, planner_config
     from hammer_msgs_py import Nodes, Services
     from hammer_msgs_py.params_hmi import HMI_PARAMS
-    from hammer_msgs_py.params_planner import PLANNER_PARAMS
-    from hammer_msgs_py.runtime import make_executor
 
     if browser.missing():
         raise RuntimeError(browser.missing())
-    defaults = {p.name: p.default for p in PLANNER_PARAMS}
     push_hz = 1.0 / next(p.default for p in HMI_PARAMS if p.name == "push_period_s")
-    rate = fastest_rate_per_min(planner_config(defaults, EnergyModelParams()), ENERGY_J,
-                                defaults["workpiece_height_m"])
-    domain = 100 + (os.getpid() + 31) % 100  # a domain of its own, away from the tests' 10-99
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join(map(str, SRC)), ROS_DOMAIN_ID=str(domain),
-               ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    env.pop("HAMMER_RT_PRIORITY", None)
-    env.pop("HAMMER_CPU_AFFINITY", None)
-    cell = subprocess.Popen([sys.executable, "-m", "hammer_control.cell.main", "--realtime",
-                             "--ros-args", "-p", "port:=0"], env=env, stdout=subprocess.DEVNULL)
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=domain)
-    executor = make_executor(context)
-    node = rclpy.create_node("bench_hmi", context=context)
-    executor.add_node(node)
-    try:
+    rate = fastest_default_rate_per_min(ENERGY_J)
+    with realtime_cell("bench_hmi", 31, ("--ros-args", "-p", "port:=0")) as (node, executor):
         client = CellClient(node, executor)
         nodes = (Nodes.PLANT_SIM, Nodes.SENSOR_DRIVER, Nodes.CONTROLLER, Nodes.PLANNER, Nodes.HMI)
         if not client.wait(lambda: all(n in client.diagnostics for n in nodes)
@@ -104,12 +77,6 @@ def bench_hmi() -> dict:
             "controller_max_state_gap_ms": float(controller.get("max_state_gap_ms", "nan")),
             "controller_armed_at_end": controller.get("safety") == "armed",
         }}
-    finally:
-        executor.remove_node(node)
-        node.destroy_node()
-        executor.shutdown()
-        rclpy.try_shutdown(context=context)
-        stop_all([cell])
 
 
 if __name__ == "__main__":

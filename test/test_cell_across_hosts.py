@@ -20,7 +20,7 @@ from pathlib import Path
 import pytest
 
 from hammer_msgs_py.names import Topics
-from installed import ROOT, Processes, executable_path, install_env
+from installed import ROOT, executable_path, install_env
 from netns import NamespacePair, dds_env, unavailable_reason
 
 pytestmark = pytest.mark.slow
@@ -45,13 +45,9 @@ def hosts():
 
 
 @pytest.fixture
-def processes(hosts, tmp_path):     # after `hosts`, so stopped before the namespaces go
-    procs = Processes(tmp_path)
-    try:
-        yield procs
-    finally:
-        procs.stop()
-        print(procs.logs())
+def processes(hosts, processes):
+    """conftest's processes, set up after `hosts`, so stopped before the namespaces go."""
+    yield processes
 
 
 def in_namespace(hosts, side):

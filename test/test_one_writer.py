@@ -162,32 +162,20 @@ def test_a_node_name_already_on_the_graph_is_found_before_start(ros_context):
 
 
 @pytest.mark.slow
-def test_a_second_controller_of_the_same_name_is_refused_at_start_up(ros_context, tmp_path):
+@pytest.mark.parametrize("taken,executable", [("controller", "controller"),
+                                              ("sensor_driver", "control_stack")],
+                         ids=["controller", "control_stack-while-its-driver-name-is-taken"])
+def test_a_node_whose_name_is_taken_is_refused_at_start_up(ros_context, tmp_path, taken, executable):
+    """A second controller, or the control stack while either of its two names is taken."""
     import rclpy
 
-    holder = rclpy.create_node("controller", context=ros_context)
+    holder = rclpy.create_node(taken, context=ros_context)
     procs = Processes(tmp_path)
     try:
-        proc = procs.ros2_run("hammer_control", "controller")
+        proc = procs.ros2_run("hammer_control", executable)
         assert proc.wait(timeout=60) == 3
         log = procs.logs()
-        assert "refused: a node named /controller is already running" in log, log
-    finally:
-        procs.stop()
-        holder.destroy_node()
-
-
-@pytest.mark.slow
-def test_the_control_stack_is_refused_while_either_of_its_names_is_taken(ros_context, tmp_path):
-    import rclpy
-
-    holder = rclpy.create_node("sensor_driver", context=ros_context)
-    procs = Processes(tmp_path)
-    try:
-        proc = procs.ros2_run("hammer_control", "control_stack")
-        assert proc.wait(timeout=60) == 3
-        log = procs.logs()
-        assert "refused: a node named /sensor_driver is already running" in log, log
+        assert f"refused: a node named /{taken} is already running" in log, log
     finally:
         procs.stop()
         holder.destroy_node()

@@ -60,6 +60,19 @@ class ScanReport:
         return (self.magic_ok and self.header_ok and self.data_end and self.footer_ok
                 and self.cut_at is None and not self.chunks_dropped and not self.records_dropped)
 
+    def damage(self) -> list[str]:
+        """What is wrong with the file, one phrase each ([] for a complete file)."""
+        found = []
+        if self.chunks_dropped:
+            found.append(f"{self.chunks_dropped} damaged chunk(s)")
+        if self.records_dropped:
+            found.append(f"{self.records_dropped} damaged record(s)")
+        if self.cut_at is not None:
+            found.append(f"unreadable from byte {self.cut_at} of {self.size} ({self.cut_bytes} bytes cut)")
+        elif not self.complete:
+            found.append("no summary (not closed)")
+        return found
+
     @property
     def usable(self) -> bool:
         """Enough of an MCAP file to rebuild (magic and header, or an empty file)."""
@@ -175,3 +188,21 @@ def scan(path: str | Path, report: ScanReport | None = None) -> Iterator[Record]
                 break
             pos = record_end
         report.footer_ok = report.data_end and _footer_ok(handle, size, pos)
+
+
+def scan_messages(path: str | Path, report: ScanReport | None = None
+                  ) -> Iterator[tuple[Record, Record | None, Record | None]]:
+    """Every readable message of ``path`` with its channel and schema, in file order:
+    ``(message, channel, schema)``, the last two None for a message whose channel or
+    schema record was lost (a damaged chunk, a cut file)."""
+    schemas, channels = {}, {}
+    for item in scan(path, report):
+        kind = type(item).__name__
+        if kind == "Schema":
+            schemas[item.id] = item
+        elif kind == "Channel":
+            channels[item.id] = item
+        else:
+            channel = channels.get(item.channel_id)
+            schema = schemas.get(channel.schema_id) if channel is not None else None
+            yield (item, channel, schema) if schema is not None else (item, None, None)

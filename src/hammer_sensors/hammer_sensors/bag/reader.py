@@ -167,15 +167,7 @@ class BagReader:
                     pass
             except OSError as exc:
                 raise BagError(f"cannot read {self.path / name}: {exc.strerror or exc}") from None
-            damage = []
-            if report.chunks_dropped:
-                damage.append(f"{report.chunks_dropped} damaged chunk(s)")
-            if report.records_dropped:
-                damage.append(f"{report.records_dropped} damaged record(s)")
-            if report.cut_at is not None:
-                damage.append(f"unreadable from byte {report.cut_at} of {report.size}")
-            elif not report.complete:
-                damage.append("no summary or footer (not closed)")
+            damage = report.damage()
             if damage:
                 raise BagError(f"bag {self.path} is damaged: {name}: {', '.join(damage)} "
                                f"(reindex {self.path} keeps what is readable)")

@@ -28,7 +28,7 @@ from mcap.writer import CompressionType, Writer
 
 from .errors import EXIT_BAD_INPUT, EXIT_OK, EXIT_RUNTIME, BagError
 from .mcap_file import LIBRARY, PROFILE
-from .mcap_scan import ScanReport, scan
+from .mcap_scan import ScanReport, scan_messages
 from .qos import QosSpec
 from .storage import FileRecord, TopicRecord, bag_metadata, dump_metadata, write_metadata
 
@@ -53,17 +53,9 @@ class FileResult:
         s = self.scan
         if self.left_out:
             return f"  {self.name}: left out ({self.left_out})"
-        parts = [f"{self.messages} messages in {s.chunks} chunk(s)"]
-        if s.chunks_dropped:
-            parts.append(f"{s.chunks_dropped} damaged chunk(s) dropped")
-        if s.records_dropped:
-            parts.append(f"{s.records_dropped} damaged record(s) dropped")
+        parts = [f"{self.messages} messages in {s.chunks} chunk(s)", *s.damage()]
         if self.messages_dropped:
             parts.append(f"{self.messages_dropped} message(s) without channel dropped")
-        if s.cut_at is not None:
-            parts.append(f"tail cut at byte {s.cut_at} ({s.cut_bytes} bytes)")
-        elif not s.complete:
-            parts.append("no summary (not closed)")
         parts.append("rewritten" if self.rewritten else "complete, kept as it is")
         return f"  {self.name}: " + ", ".join(parts)
 
@@ -171,35 +163,26 @@ def _survey(path: Path, topics: dict[str, _Topic]) -> tuple[FileResult, FileReco
     """Pass 1: what the file holds.  Returns the result, the file's record, its per-topic
     counts and whether messages are zstd-compressed one by one (rosbag2 'message' mode)."""
     report = ScanReport(path)
-    schemas, channels = {}, {}
     counts: dict[str, int] = {}
     record = FileRecord(stem=path.stem, path=path.name)
     result = FileResult(path.name, report)
     per_message_zstd = None
-    for item in scan(path, report):
-        kind = type(item).__name__
-        if kind == "Schema":
-            schemas[item.id] = item
-        elif kind == "Channel":
-            channels[item.id] = item
-        else:
-            channel = channels.get(item.channel_id)
-            schema = schemas.get(channel.schema_id) if channel is not None else None
-            if schema is None:
-                result.messages_dropped += 1
-                continue
-            topic = topics.get(channel.topic)
-            if topic is None:
-                topic = topics[channel.topic] = _Topic(TopicRecord(
-                    channel.topic, schema.name, "", _type_hash(schema.name, channel.metadata),
-                    _offered_qos(channel.metadata)))
-            counts[channel.topic] = counts.get(channel.topic, 0) + 1
-            result.messages += 1
-            record.count += 1
-            record.start_ns = min(record.start_ns, item.log_time)
-            record.end_ns = max(record.end_ns, item.log_time)
-            if per_message_zstd is None:
-                per_message_zstd = bytes(item.data[:4]) == ZSTD_FRAME
+    for item, channel, schema in scan_messages(path, report):
+        if schema is None:
+            result.messages_dropped += 1
+            continue
+        topic = topics.get(channel.topic)
+        if topic is None:
+            topic = topics[channel.topic] = _Topic(TopicRecord(
+                channel.topic, schema.name, "", _type_hash(schema.name, channel.metadata),
+                _offered_qos(channel.metadata)))
+        counts[channel.topic] = counts.get(channel.topic, 0) + 1
+        result.messages += 1
+        record.count += 1
+        record.start_ns = min(record.start_ns, item.log_time)
+        record.end_ns = max(record.end_ns, item.log_time)
+        if per_message_zstd is None:
+            per_message_zstd = bytes(item.data[:4]) == ZSTD_FRAME
     return result, record, counts, bool(per_message_zstd)
 
 
@@ -210,27 +193,18 @@ def _rewrite(path: Path, compression: str, metadata_yaml: str) -> None:
     with open(tmp, "wb") as stream:
         writer = Writer(stream, compression=kinds.get(compression, CompressionType.ZSTD))
         writer.start(profile=PROFILE, library=LIBRARY)
-        schemas, channels, new_schema, new_channel = {}, {}, {}, {}
-        for item in scan(path):
-            kind = type(item).__name__
-            if kind == "Schema":
-                schemas[item.id] = item
-            elif kind == "Channel":
-                channels[item.id] = item
-            else:
-                channel = channels.get(item.channel_id)
-                if channel is None or channel.schema_id not in schemas:
-                    continue
-                if channel.schema_id not in new_schema:
-                    schema = schemas[channel.schema_id]
-                    new_schema[channel.schema_id] = writer.register_schema(
-                        schema.name, schema.encoding, schema.data)
-                if item.channel_id not in new_channel:
-                    new_channel[item.channel_id] = writer.register_channel(
-                        channel.topic, channel.message_encoding, new_schema[channel.schema_id],
-                        dict(channel.metadata))
-                writer.add_message(new_channel[item.channel_id], item.log_time, item.data,
-                                   item.publish_time, item.sequence)
+        new_schema, new_channel = {}, {}
+        for item, channel, schema in scan_messages(path):
+            if schema is None:
+                continue
+            if channel.schema_id not in new_schema:
+                new_schema[channel.schema_id] = writer.register_schema(schema.name, schema.encoding, schema.data)
+            if item.channel_id not in new_channel:
+                new_channel[item.channel_id] = writer.register_channel(
+                    channel.topic, channel.message_encoding, new_schema[channel.schema_id],
+                    dict(channel.metadata))
+            writer.add_message(new_channel[item.channel_id], item.log_time, item.data,
+                               item.publish_time, item.sequence)
         writer.flush()
         writer.add_metadata("rosbag2", {"serialized_metadata": metadata_yaml})
         writer.finish()

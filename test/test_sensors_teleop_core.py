@@ -42,6 +42,20 @@ def test_no_setpoint_without_deadman():
     assert m.tick(1.0).state == NO_DEADMAN
 
 
+def test_letting_go_asks_once_to_stop_where_the_ram_is():
+    m = JoyMapper(CFG)
+    out, t = drive(m, 0.0, 0.5, axis=1.0, ram_m=0.5)
+    assert out[-1] is not None
+    m.on_joy(t, *joy(1.0, deadman=0))
+    ticks = [m.tick(t + k * TICK) for k in range(5)]
+    assert [x.stop for x in ticks] == [True, False, False, False, False]
+    assert all(x.setpoint_m is None and x.state == NO_DEADMAN for x in ticks)
+    # Never engaged, nothing to stop.
+    idle = JoyMapper(CFG)
+    drive(idle, 0.0, 0.5, axis=1.0, deadman=0, ram_m=0.5)
+    assert not idle.tick(0.5).stop
+
+
 def test_deadman_without_a_fresh_state_sends_nothing_and_waits():
     m = JoyMapper(CFG)
     out, t = drive(m, 0.0, 1.0, axis=1.0)  # deadman held, no state ever
@@ -121,6 +135,7 @@ def test_joy_silence_stops_and_holds_then_restarts_where_the_ram_is():
     published = [x.setpoint_m for x in ticks if x.setpoint_m is not None]
     assert len(published) <= CFG.joy_timeout_s / TICK + 1
     assert ticks[-1].setpoint_m is None and ticks[-1].state == JOY_TIMEOUT
+    assert sum(x.stop for x in ticks) == 1  # one "hold where the ram is" as it went silent
     # Back again: not from the last setpoint nor a default, but from a fresh measurement.
     m.on_joy(t + 1.0, *joy(1.0))
     assert m.tick(t + 1.0).state == WAITING_FOR_STATE

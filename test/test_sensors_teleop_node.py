@@ -48,6 +48,7 @@ class Rig:
         self.setpoints: list[float] = []
         self.received_s: list[float] = []
         self.blows = 0
+        self.stops = 0
         self.diags = []
         self.node.create_subscription(JointTrajectory, Topics.REFERENCE, self._on_ref, LISTEN_QOS)
         self.node.create_subscription(Empty, Topics.BLOW_REQUEST, self._on_blow, EVENT_QOS)
@@ -56,6 +57,9 @@ class Rig:
 
     def _on_ref(self, msg):
         traj = ReferenceTrajectory.from_msg(msg)
+        if not traj.positions_m:  # "hold where the ram is": the handle let go
+            self.stops += 1
+            return
         assert len(traj.positions_m) == 1
         self.setpoints.append(traj.positions_m[0])
         self.received_s.append(time.monotonic())
@@ -128,6 +132,20 @@ def test_deadman_without_state_sends_nothing_and_says_why(ros_context, executor)
     assert rig.setpoints[0] == 0.97
 
 
+def test_deadman_release_sends_one_stop_where_the_ram_is(ros_context, executor):
+    """Released mid-move, the handle's last setpoint leads the ram by its lag: the handle
+    sends one trajectory without points (the controller holds where the ram is measured)."""
+    rig = Rig(ros_context, executor, **FAST)
+    rig.hold(0.3, axis=1.0, ram_m=0.5)
+    assert rig.setpoints and rig.stops == 0
+    rig.hold(0.3, axis=1.0, deadman=0, ram_m=0.5)
+    assert spin_until(executor, lambda: rig.stops == 1, 5.0)
+    count = len(rig.setpoints)
+    rig.hold(0.3, axis=1.0, deadman=0, ram_m=0.5)
+    assert (len(rig.setpoints), rig.stops) == (count, 1)  # once, then nothing
+    assert rig.teleop.report.counters["stops"] == 1
+
+
 def test_joy_silence_stops_setpoints(ros_context, executor):
     rig = Rig(ros_context, executor, joy_timeout_s=0.1, **FAST)
     rig.hold(0.3, axis=0.5, ram_m=0.5)
@@ -136,6 +154,7 @@ def test_joy_silence_stops_setpoints(ros_context, executor):
     count = len(rig.setpoints)
     spin_for(executor, 0.3)
     assert len(rig.setpoints) == count  # stopped and holding: nothing more is sent
+    assert rig.stops == 1  # but one "hold where the ram is" when it went silent
     assert spin_until(executor, lambda: any(level_of(d) == WARN and "silent" in d.message
                                             for d in rig.diags[-2:]), 5.0)
 

@@ -174,6 +174,9 @@ class TeleopTick:
 
     setpoint_m: float | None  # None: publish nothing
     state: str  # one of the tick states above
+    # The handle has just let go (deadman released, /joy gone): stop the ram where it is
+    # now, rather than let it run on to the last setpoint, which leads it by the lag.
+    stop: bool = False
 
 
 class JoyMapper:
@@ -252,8 +255,9 @@ class JoyMapper:
         return TeleopTick(shaper.step(now_s, self._target_m), ENGAGED)
 
     def _disengaged(self, state: str) -> TeleopTick:
+        was_engaged = self.shaper.engaged
         self.shaper.disengage()
-        return TeleopTick(None, state)
+        return TeleopTick(None, state, stop=was_engaged)
 
 
 class KeyboardMapper:

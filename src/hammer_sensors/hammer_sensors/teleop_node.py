@@ -1,8 +1,10 @@
 """handle_teleop: the operating handle (or the keyboard) -> ram setpoints (thin ROS shell).
 
 joy mode: subscribes /joy; while the deadman is held and /joy is alive, publishes a
-one-point JointTrajectory on /hammer/reference at ``publish_rate_hz``; a press of the blow
-button publishes one std_msgs/Empty on /hammer/handle/blow_request.
+one-point JointTrajectory on /hammer/reference at ``publish_rate_hz``; when the deadman is
+released (or /joy goes silent) it publishes one trajectory without points, "hold where the
+ram is", so the ram stops there instead of running on to the last setpoint; a press of the
+blow button publishes one std_msgs/Empty on /hammer/handle/blow_request.
 keyboard mode (``--ros-args -p mode:=keyboard``, in a terminal): the first arrow key
 engages; arrow keys up/down move the setpoint by ``key_step_m``, space requests a blow, q quits.
 Both publish nothing before the operator acts, and nothing before a fresh /hammer/state:
@@ -68,7 +70,7 @@ class HandleTeleopNode(Node):
         self.keyboard_mode = self._values["mode"] == MODE_KEYBOARD
         self.mapper = KeyboardMapper(config) if self.keyboard_mode else JoyMapper(config)
         self.report = DiagnosticReport(name=f"{self.get_name()}: operating handle teleop")
-        for counter in ("joy_received", "joy_refused", "states_refused", "setpoints",
+        for counter in ("joy_received", "joy_refused", "states_refused", "setpoints", "stops",
                         "blow_requests", "keys", "foreign_references", "foreign_references_refused",
                         "yields"):
             self.report.counters[counter] = 0
@@ -168,14 +170,19 @@ class HandleTeleopNode(Node):
                 self.get_logger().warning(self._waiting_for_state_text(),
                                           throttle_duration_sec=WAITING_LOG_PERIOD_S)
         self.tick_state = tick.state
+        if tick.stop and not self.yielded_to:
+            self._publish_reference(ReferenceTrajectory(0.0, (), ()))  # no points: hold where the ram is
+            self.report.count("stops")
         if self.yielded_to and tick.state != ENGAGED:
             self.yielded_to = ""  # released: the next engagement may send again
         setpoint = tick.setpoint_m
         if setpoint is None or self.yielded_to:
             return
-        msg = ReferenceTrajectory(0.0, (self._period_s,), (setpoint,)).to_msg()
-        self._ref_pub.publish(self._own_references.sent(serialize_message(msg)))
+        self._publish_reference(ReferenceTrajectory(0.0, (self._period_s,), (setpoint,)))
         self.report.count("setpoints")
+
+    def _publish_reference(self, reference: ReferenceTrajectory) -> None:
+        self._ref_pub.publish(self._own_references.sent(serialize_message(reference.to_msg())))
 
     def _on_reference(self, raw: bytes) -> None:
         if self._own_references.is_own(raw):

@@ -119,9 +119,10 @@ SCENARIOS = (
              "arming is bumpless even on a moving ram",
              sig.arm_while_ram_moves, L),
     Scenario("deadman_released_mid_move", "operator",
-             "the handle's deadman released while the ram moves down: at most one reference after, the ram "
-             "comes to rest within 2 s at the last setpoint (within 10 mm), armed",
-             "letting go of the handle stops its references and the ram stops at the handle's last setpoint",
+             "the handle's deadman released while the ram moves down: the handle sends one 'hold where the ram "
+             "is' (and at most one setpoint already on its way), the ram comes to rest within 2 s within 20 mm "
+             "of where it was released, short of the last setpoint, armed",
+             "letting go of the handle stops the ram where it is, not at the setpoint leading it",
              sig.deadman_released_mid_move, L, True),
     Scenario("two_handles_at_once", "operator",
              "two handle_teleop nodes engaged at once: a handle that sees the other's reference stops sending "

@@ -14,9 +14,9 @@ later command by a sample (measured: the fault-free tracking error went from 9.7
 """
 from __future__ import annotations
 
+import contextlib
 import math
 
-import rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState, Joy
@@ -28,7 +28,7 @@ from hammer_msgs_py.adapters import ControllerStatus, HammerState, PlantPressure
 from hammer_msgs_py.errors import ContractError
 from hammer_msgs_py.params_plant_sim import PLANT_SIM_PARAMS
 from hammer_msgs_py.qos import JOY_QOS, REFERENCE_QOS, SAMPLE_QOS
-from hammer_msgs_py.runtime import close_nodes, make_executor, spin_until
+from hammer_msgs_py.runtime import close_nodes, make_executor, private_context, spin_until
 
 from .client import CellClient
 from .experiments import ControllerSetup, experiment
@@ -108,8 +108,11 @@ class LockstepCell:
     def __init__(self, *, ram0_m: float, workpiece_m: float = 0.0, plant: dict | None = None,
                  planner: bool = False, transport: TransportFaultSettings | None = None,
                  handles: tuple[str, ...] = (), seed: int = 0) -> None:
-        self.context = rclpy.Context()
-        rclpy.init(context=self.context, args=["faults", *driver_remap_args()] if transport else None)
+        # A graph of its own (discovery off): another campaign or cell on this machine, on
+        # whatever domain, neither joins it nor counts as a second writer in it.
+        self._context_scope = contextlib.ExitStack()
+        self.context = self._context_scope.enter_context(
+            private_context(["faults", *driver_remap_args()] if transport else None))
         self.executor = make_executor(self.context)
         self.nodes: list = []
         try:
@@ -255,7 +258,7 @@ class LockstepCell:
             close_nodes(self.executor, self.nodes)
             self.executor.shutdown()
         finally:
-            rclpy.try_shutdown(context=self.context)
+            self._context_scope.close()
 
 
 def joy_lever_for(setpoint_m: float) -> float:

@@ -346,18 +346,21 @@ def deadman_released_mid_move() -> Outcome:
         rest_ms = 1e3 * (cell.now_s() - release_s)
         cell.run_for(0.5)
         after = cell.observer.references_seen - refs_at_release
-        setpoint_m = cell.observer.last_reference_m  # the handle's last setpoint, which the controller holds
+        setpoint_m = cell.observer.last_reference_m  # the handle's last setpoint, ahead of the ram
         travel_mm = 1e3 * abs(cell.ram_m() - release_m)
         off_mm = 1e3 * abs(cell.ram_m() - setpoint_m)
         handle = cell.fresh_counters(Nodes.HANDLE_TELEOP)
         silent = cell.silent_nodes()
-        checks = {"moving when released": moving, "at most one reference after the release": after <= 1,
-                  "comes to rest within 2 s": rest, "rests within 10 mm of the last setpoint": off_mm <= 10.0,
+        checks = {"moving when released": moving, "the handle sent its stop": handle.get("stops") == "1",
+                  "at most one setpoint after the release, besides the stop": after <= 2,
+                  "comes to rest within 2 s": rest, "rests within 20 mm of the release point": travel_mm <= 20.0,
+                  "short of the last setpoint": off_mm > travel_mm,
                   "stayed armed (holding)": cell.armed()}
         measured = (f"released at {release_m:.3f} m going down, last setpoint {setpoint_m:.3f} m; {after} "
                     f"reference(s) after; at rest {rest_ms:.0f} ms later at {cell.ram_m():.3f} m, {travel_mm:.1f} mm "
                     f"past the release point, {off_mm:.1f} mm from the last setpoint; handle {handle.get('state')}")
-        return Outcome(measured, checks, rest_ms, silent, {"handle.setpoints": handle.get("setpoints")})
+        return Outcome(measured, checks, rest_ms, silent,
+                       {"handle.setpoints": handle.get("setpoints"), "handle.stops": handle.get("stops")})
     finally:
         cell.close()
 

@@ -97,6 +97,9 @@ def strike_and_blow_on(client: CellClient, processes: Processes, first_blow_rel:
 
     controller = client.fresh_counters(Nodes.CONTROLLER)
     assert controller["safety"] == "armed", controller
+    # Every reference the planner sent was taken: none refused as from a disagreeing clock
+    # (a return timed for the next slot is sent only shortly before it starts).
+    assert controller["references_refused_clock"] == "0", controller
     planner = client.fresh_counters(Nodes.PLANNER)
     # Programs end early only by the trips counted above (each re-armed), never missing a blow.
     assert int(planner["programs_aborted"]) <= int(controller["watchdog_trips"]), (planner, controller)

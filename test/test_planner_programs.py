@@ -282,3 +282,24 @@ def test_a_planner_gone_mid_program_leaves_the_ram_above_the_workpiece_at_rest(p
     assert truth.ram_height_m > truth.workpiece_height_m + 0.1
     assert abs(truth.ram_velocity_mps) < 0.01
     assert truth.blow_count == blows  # no blow struck without the planner
+
+
+def test_no_reference_is_sent_further_ahead_of_its_start_than_the_controller_takes():
+    """A fast cycle's return timed for the rate's slot is kept until shortly before it
+    starts: the controller refuses a reference starting beyond its clock tolerance (0.1 s)
+    ahead of the newest state."""
+    from hammer_control.planner.programs import REFERENCE_SEND_AHEAD_S
+    from hammer_msgs_py.clock_offset import DEFAULT_CLOCK_TOLERANCE_S
+
+    loop = ClosedLoop(ram_height_m=0.9, workpiece_height_m=0.18)
+    program = BlowProgram(CONFIG, ContinuousBlows(6e3, rate_per_min=20.0, blow_count=4), 0.18)
+    ahead = []
+
+    def watch(event):
+        if event.trajectory is not None:
+            ahead.append(event.trajectory.start_time_s - loop.plant.truth.time_s)
+
+    result = run_program(loop, program, 30.0, on_event=watch)
+    assert result.finished and len(result.outcomes) == 4
+    assert max(ahead) <= REFERENCE_SEND_AHEAD_S + 1e-9 < DEFAULT_CLOCK_TOLERANCE_S
+    assert max(ahead) > 0.0  # the timed returns were there, sent ahead by the allowance

@@ -37,6 +37,10 @@ FAST_CONTACT_HOLD_DEPTH_M = 0.015
 # The contact hold outlasts the planner's next move by at least this much before its own
 # return lifts the ram: the move replaces it long before, unless the planner is gone.
 CONTACT_HOLD_MARGIN_S = 0.25
+# A move timed for later is sent this long before its start, not earlier: the controller
+# refuses a reference starting further ahead of its newest state than its clock tolerance
+# (clock_tolerance_s, 0.1 s by default), and the rest of that is left for the hop's delay.
+REFERENCE_SEND_AHEAD_S = 0.05
 RETURN_BAND_M = 0.01  # the program ends when the ram is this close to its rest height
 RETURN_TIMEOUT_S = 3.0  # ... or this long after the return's reference ended
 SETTLE_CHECK_LEAD_S = 0.012  # check the ram is at rest this long before the strike
@@ -407,6 +411,7 @@ class BlowProgram:
         # the last model energy seen on the approach, the strike's state, the learned time
         # from the return's start to the strike.
         self._approach_start_s = 0.0
+        self._approach_unsent: TimedTrajectory | None = None  # timed for later, sent when due
         self._approach_end_s = 0.0
         self._command_energy_j = 0.0
         self._last_approach_energy_j: float | None = None
@@ -499,6 +504,7 @@ class BlowProgram:
         estop, silent) and its own safe state returns the ram."""
         self.phase = "done"
         self._next = None
+        self._approach_unsent = None
         self.message = f"aborted: {reason}"
         return ProgramEvent(finished=True, message=self.message)
 
@@ -514,6 +520,7 @@ class BlowProgram:
 
     def _return_to_rest(self, sample: StateSample, message: str) -> ProgramEvent:
         self.message = message
+        self._approach_unsent = None
         trajectory = return_trajectory(sample.reference_position_m, self._rest_height_m, self.config.cycle)
         self.phase = "returning"
         self._next = None
@@ -719,7 +726,14 @@ class BlowProgram:
         self.detector.reset()
         self.detector.expected_contact_m = self.workpiece_height_m
         self.phase = "approach"
-        return ProgramEvent(trajectory=TimedTrajectory(start, trajectory, ReferenceWindow.BLOW), blow=record)
+        approach = TimedTrajectory(start, trajectory, ReferenceWindow.BLOW)
+        if start - sample.time_s > REFERENCE_SEND_AHEAD_S:
+            # Kept until shortly before its start: the controller refuses a reference that
+            # starts further ahead of its newest state than the clocks' tolerance.  The
+            # contact hold (which outlasts the slack) keeps the ram on the workpiece meanwhile.
+            self._approach_unsent = approach
+            return ProgramEvent(blow=record)
+        return ProgramEvent(trajectory=approach, blow=record)
 
     def _approach_estimate_s(self, reference_to_lift_s: float) -> float:
         """Time from the return's start until the ram's state gives the commanded energy:
@@ -740,6 +754,10 @@ class BlowProgram:
         return max(self._last_slot_s + self._period_s, self._last_strike_s + self._period_s - LATE_STRIKE_S)
 
     def _during_approach(self, sample: StateSample) -> ProgramEvent:
+        unsent = self._approach_unsent
+        if unsent is not None and sample.time_s >= unsent.start_time_s - REFERENCE_SEND_AHEAD_S:
+            self._approach_unsent = None
+            return ProgramEvent(trajectory=unsent)
         if sample.time_s < self._approach_start_s:
             return ProgramEvent()
         wanted = self._setpoint.lift_height_m

@@ -6,36 +6,18 @@ other's nodes.  Child processes inherit it through the environment.
 """
 from __future__ import annotations
 
-import fcntl
 import os
-import tempfile
 import time
 
 import pytest
-
-DOMAIN_RANGE = range(10, 100)
-_domain_lock = None
-
-
-def _claim_domain() -> int:
-    global _domain_lock
-    for domain in DOMAIN_RANGE:
-        path = os.path.join(tempfile.gettempdir(), f"hammer_ros_domain_{domain}.lock")
-        handle = open(path, "w")
-        try:
-            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            handle.close()
-            continue
-        _domain_lock = handle  # held until the process exits
-        return domain
-    raise RuntimeError(f"no free ROS domain in {DOMAIN_RANGE}")
 
 
 def pytest_configure(config):
     # xdist workers or nested runs inherit the parent's claim.
     if "HAMMER_TEST_DOMAIN" not in os.environ:
-        os.environ["HAMMER_TEST_DOMAIN"] = str(_claim_domain())
+        from hammer_msgs_py.runtime import claim_free_domain
+
+        os.environ["HAMMER_TEST_DOMAIN"] = str(claim_free_domain())
     os.environ["ROS_DOMAIN_ID"] = os.environ["HAMMER_TEST_DOMAIN"]
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     os.environ.setdefault("RCUTILS_LOGGING_BUFFERED_STREAM", "1")

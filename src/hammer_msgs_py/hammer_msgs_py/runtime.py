@@ -398,6 +398,33 @@ def taken_node_names(names: Sequence[str], context=None, wait_s: float = NAME_CH
         probe.destroy_node()
 
 
+FREE_DOMAIN_RANGE = range(10, 100)
+_claimed_domain_locks: list = []
+
+
+def claim_free_domain(domains: range = FREE_DOMAIN_RANGE) -> int:
+    """A ROS domain no other claimant on this machine holds, held until the process exits.
+
+    For runs that must not meet anyone's cell (the test suite, the fault campaign, which
+    kills nodes and injects second writers): each holds an exclusive lock on a file in the
+    temp directory, so two such runs never share a domain.  RuntimeError if all are taken.
+    """
+    import fcntl
+    import tempfile
+
+    for domain in domains:
+        path = os.path.join(tempfile.gettempdir(), f"hammer_ros_domain_{domain}.lock")
+        handle = open(path, "w")
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            handle.close()
+            continue
+        _claimed_domain_locks.append(handle)
+        return domain
+    raise RuntimeError(f"no free ROS domain in {domains.start}-{domains.stop - 1}")
+
+
 def name_taken_message(prog: str, taken: Sequence[str]) -> str:
     domain = os.environ.get("ROS_DOMAIN_ID", "0")
     return (f"{prog}: refused: a node named {', '.join(taken)} is already running on ROS domain "

@@ -13,9 +13,12 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 import time
 from pathlib import Path
+
+from hammer_msgs_py.runtime import claim_free_domain
 
 from . import faults_processes as proc
 from . import faults_signals as sig
@@ -193,6 +196,9 @@ def _parse(argv):
                         help="faults.json goes to RESULTS_DIR/latest/ (default: results)")
     parser.add_argument("--doc", type=Path, default=DEFAULT_DOC,
                         help="the document whose generated table is rewritten (default: docs/RELIABILITY.md; '' for none)")
+    parser.add_argument("--domain", type=int, default=None, metavar="ID",
+                        help="ROS domain for the campaign's processes (default: a free one of 10-99, claimed "
+                             "as the tests claim theirs, never the operator's)")
     return parser.parse_args(argv)
 
 
@@ -208,6 +214,12 @@ def main(argv=None) -> int:
             print(f"{s.name} ({s.group}, {s.layout}): {s.expected}")
         return 0
     from ..results_dir import latest_results_dir
+
+    if args.domain is None:
+        # Never the operator's domain: the campaign kills nodes and injects second writers.
+        args.domain = claim_free_domain()
+    os.environ["ROS_DOMAIN_ID"] = str(args.domain)
+    print(f"fault campaign on ROS domain {args.domain}", flush=True)
 
     # Lockstep first: the process layout's nodes must not be on the graph meanwhile.
     ordered = [s for s in chosen if s.layout == L] + [s for s in chosen if s.layout == P]

@@ -266,3 +266,18 @@ def test_a_second_signal_ends_a_node_stuck_on_its_way_out(tmp_path):
     finally:
         if proc.poll() is None:
             proc.kill()
+
+
+def test_claimed_domains_are_never_shared_on_one_machine():
+    """The test suite and the fault campaign each claim a domain; a claimed one is skipped
+    (this run holds its own already), and the claim raises when the range is used up."""
+    import os
+
+    from hammer_msgs_py.runtime import claim_free_domain
+
+    held = int(os.environ["HAMMER_TEST_DOMAIN"])
+    first = claim_free_domain()
+    second = claim_free_domain()
+    assert len({held, first, second}) == 3
+    with pytest.raises(RuntimeError, match="no free ROS domain"):
+        claim_free_domain(range(first, first + 1))

@@ -77,12 +77,12 @@ def campaign_summary(scenarios: list[dict], fuzz: dict | None, recorder: dict | 
     summary: dict[str, object] = {"scenarios": scenarios}
     missing = []
     if fuzz is None:
-        missing.append("fuzz (hammer_control.cell.fuzz not found)")
+        missing.append("fuzz (not run)")
         summary.update(fuzz_inputs=None, fuzz_refused=None, fuzz_accepted=None, fuzz_crashes=None)
     else:
         summary.update(fuzz)
     if recorder is None:
-        missing.append("recorder_sigkill_lost_s (recorder SIGKILL scenario not found)")
+        missing.append("recorder_sigkill_lost_s (recorder SIGKILL scenario not run)")
         summary["recorder_sigkill_lost_s"] = None
     else:
         summary.update(recorder)

@@ -63,17 +63,14 @@ def indices(errors_m, currents_ma):
 def run(mode, ref_name, config=None, duration_s=None, seed=0, use_sensor=True,
         plant_params=None, record=False):
     """One closed-loop run; returns the indices (and the traces if record)."""
-    from hammer_plant.model import HammerPlant
-    from hammer_plant.params import PlantParams
+    from .harness import Harness, PlantSetup
 
-    params = plant_params if plant_params is not None else PlantParams()
     cfg = replace(config if config is not None else ControllerConfig(), mode=mode)
     dt = cfg.dt_s
-    plant = HammerPlant(params, seed=seed)
     start_m = STEP_START_M if ref_name == "step" else reference(ref_name, 0.0)[0]
-    plant.reset(ram_height_m=start_m, workpiece_height_m=0.0)
-    tr = params.transducers
-    ctrl = CascadeController(cfg)
+    harness = Harness(cfg, PlantSetup(plant_params, seed=seed), ram_height_m=start_m,
+                      sensor="transducer" if use_sensor else "truth")
+    plant, ctrl = harness.plant, harness.controller
     duration = duration_s if duration_s is not None else DURATION_S[ref_name]
     n = int(round(duration / dt))
     errors, currents, trace = [], [], []
@@ -81,14 +78,8 @@ def run(mode, ref_name, config=None, duration_s=None, seed=0, use_sensor=True,
     for k in range(n):
         t = k * dt
         truth = plant.truth
-        if use_sensor:
-            ram_v, servo_v = plant.sensor_volts()
-            ram_m = (ram_v - tr.ram_offset_v) / tr.ram_gain_v_per_m
-            servo_m = (servo_v - tr.servo_offset_v) / tr.servo_gain_v_per_m
-        else:
-            ram_m, servo_m = truth.ram_height_m, truth.servo_position_m
         r, r_dot = reference(ref_name, t)
-        current = ctrl.step(r, r_dot, ram_m, servo_m)
+        current = harness.step(r, r_dot)
         err_true = r - truth.ram_height_m
         if not window_open and abs(err_true) <= STEP_WINDOW_BAND_M:
             window_open = True
@@ -99,7 +90,6 @@ def run(mode, ref_name, config=None, duration_s=None, seed=0, use_sensor=True,
             o = ctrl.out
             trace.append((t, r, truth.ram_height_m, truth.servo_position_m,
                           o.servo_setpoint_m, current, o.kp, o.ki, o.kd))
-        plant.step(current, dt)
     if not errors:
         result = {"Imean_mm": math.inf, "Imax_mm": math.inf, "Isd_mm": math.inf,
                   "Ico_ma": math.inf, "reached": False}

@@ -10,14 +10,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from hammer_control.controllers import CascadeController, ControllerConfig
+from hammer_control.controllers import ControllerConfig
+from hammer_control.harness import SAMPLE_PERIOD_S, Harness, PlantSetup
 from hammer_control.reference import ReferenceGenerator, TrajectoryPoint
-from hammer_plant.model import HammerPlant
 from hammer_plant.params import PlantParams
 
 from .programs import BlowProgram, BlowRecord, ProgramEvent, StateSample, TimedTrajectory
-
-SAMPLE_PERIOD_S = 0.004
 
 
 @dataclass
@@ -41,35 +39,24 @@ class RunResult:
 class ClosedLoop:
     def __init__(self, plant_params: PlantParams | None = None, ram_height_m: float = 0.9,
                  workpiece_height_m: float = 0.18, controller: ControllerConfig | None = None,
-                 seed: int = 0, measured: bool = False) -> None:
-        self.plant = HammerPlant(plant_params or PlantParams(), seed=seed)
-        self.plant.reset(ram_height_m=ram_height_m, workpiece_height_m=workpiece_height_m)
-        self.controller = CascadeController(controller or ControllerConfig())
+                 seed: int = 0, measured: bool = False, plant: PlantSetup | None = None) -> None:
+        # measured: the state comes from the A/D volts through the sensor driver's core
+        # (calibration, filter, health), as on the cell; otherwise the plant's truth.
+        # plant: the whole plant set-up (overrides plant_params and seed).
+        setup = plant if plant is not None else PlantSetup(plant_params, seed=seed)
+        self.harness = Harness(controller or ControllerConfig(), setup, ram_height_m=ram_height_m,
+                               workpiece_height_m=workpiece_height_m,
+                               sensor="driver" if measured else "truth")
+        self.plant = self.harness.plant
+        self.controller = self.harness.controller
         self.reference = ReferenceGenerator()
         self.reference.hold(ram_height_m, 0.0)
         self._first_impacts: list[float] = []
         self._seen_blows = 0
-        # measured: the state comes from the A/D volts through the sensor driver's core
-        # (calibration, filter, health), as on the cell; otherwise the plant's truth.
-        self._driver = None
-        self._sequence = 0
-        if measured:
-            from hammer_sensors.driver_core import DriverCore, config_from_params, default_params
 
-            self._driver = DriverCore(config_from_params(default_params()))
-        self._state = (ram_height_m, 0.0, 0.0)
-        self._measure()
-
-    def _measure(self) -> None:
-        truth = self.plant.truth
-        if self._driver is None:
-            self._state = (truth.ram_height_m, truth.ram_velocity_mps, truth.servo_position_m)
-            return
-        ram_v, servo_v = self.plant.sensor_volts()
-        self._sequence += 1
-        estimate = self._driver.process(truth.time_s, truth.time_s, self._sequence, ram_v, servo_v)
-        if estimate is not None:  # a withheld state: the loop keeps the last one
-            self._state = (estimate.ram_position_m, estimate.ram_velocity_mps, estimate.servo_position_m)
+    @property
+    def _state(self) -> tuple[float, float, float]:
+        return self.harness.state
 
     def sample(self) -> StateSample:
         ram_m, ram_mps, _ = self._state
@@ -84,16 +71,12 @@ class ClosedLoop:
                                       window=trajectory.window)
 
     def step(self) -> None:
-        truth = self.plant.truth
-        now = truth.time_s
+        now = self.plant.truth.time_s
         ref, ref_vel = self.reference.sample(now)
         self.reference.advance(now)
-        ram_m, _, servo_m = self._state
         window = self.reference.window_at(now)
         lead = self.reference.feedforward_velocity(now, window, self.controller.config.blow_feedforward_lead_s)
-        current = self.controller.step(ref, ref_vel, ram_m, servo_m, window, lead)
-        self.plant.step(current, SAMPLE_PERIOD_S)
-        self._measure()
+        self.harness.step(ref, ref_vel, window, lead)
         after = self.plant.truth
         if after.blow_count > self._seen_blows:
             self._seen_blows = after.blow_count

@@ -69,6 +69,10 @@ class ControllerConfig:
     # ... and asks the characteristic, on top, for the speed that closes the position error
     # within this time (TC's dead-reckoned approach, here on the measured ram).
     blow_approach_time_s: float = 0.05
+    # Reference-velocity feedforward outside a blow move: this fraction of the spool opening
+    # the valve characteristic (TC's lever map) gives for the reference speed. 0 = none: the
+    # paper's PID and fuzzy-PID have no feedforward.
+    velocity_feedforward_scale: float = 0.0
     overlap_compensation_m: float = 0.0015
     overlap_smoothing_m: float = 0.0005
     # Inner servo loop: proportional, current clamp.
@@ -92,6 +96,7 @@ class ControllerConfig:
         "forging_servo_setpoint_limit_m": (1e-4, 0.030),
         "blow_feedforward_lead_s": (0.0, 0.2),
         "blow_approach_time_s": (0.004, 10.0),
+        "velocity_feedforward_scale": (0.0, 2.0),
         "overlap_compensation_m": (0.0, 0.01),
         "overlap_smoothing_m": (1e-5, 0.01),
         "servo_kp_ma_per_m": (0.0, 1e6),
@@ -327,6 +332,9 @@ class CascadeController:
                 # the valve's lag) plus the position error closed within blow_approach_time_s.
                 speed = ref_vel_mps if feedforward_vel_mps is None else feedforward_vel_mps
                 sp += self.feedforward_spool_m(speed + error / c.blow_approach_time_s)
+            elif c.velocity_feedforward_scale != 0.0:
+                # Tracking or forging window: the PID corrects what the characteristic misses.
+                sp += c.velocity_feedforward_scale * self.feedforward_spool_m(ref_vel_mps)
             sp = self._compensate(sp)
             gains = self.pid.last_gains
         sp = min(max(sp, -lim), lim)

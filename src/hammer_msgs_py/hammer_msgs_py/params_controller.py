@@ -53,6 +53,10 @@ CONTROLLER_PARAMS = register(Nodes.CONTROLLER, (
     ParamSpec("blow_approach_time_s", 0.05,
               "blow-move window: the feedforward also asks for the speed that closes the position "
               "error within this time", "s", min=0.004, max=10.0),
+    ParamSpec("velocity_feedforward_scale", 0.0,
+              "PID and fuzzy-PID outside a blow move: this fraction of the spool opening the valve "
+              "characteristic (the tc_spool_per_speed_* map) gives for the reference speed, added to "
+              "the PID's output (0 = no feedforward, the paper's laws)", "", min=0.0, max=2.0),
     ParamSpec("overlap_compensation_m", 0.0015, "inverse of the main valve's closed band", "m",
               min=0.0, max=0.01),
     ParamSpec("overlap_smoothing_m", 0.0005, "band around zero where the compensation is linear", "m",

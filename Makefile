@@ -18,7 +18,7 @@ SOURCES := $(shell find src -type f \( -name '*.py' -o -name 'package.xml' -o -n
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 export MPLBACKEND ?= Agg
 
-.PHONY: setup browser test run bench faults docs results-doc tune clean help hmi-screenshots
+.PHONY: setup browser test run bench faults docs results-doc tune robustness clean help hmi-screenshots
 
 help:
 	@sed -n '2,8p' Makefile
@@ -79,9 +79,15 @@ docs: setup
 results-doc: setup
 	PYTHONPATH=$(SRC_PATH) $(VPY) -m hammer_control.cell.results_doc results/latest --doc docs/RESULTS.md
 
-# config/pid_tuned.yaml of hammer_control, by the documented optimiser.
+# config/{pid,pid_ff,fuzzy_pid,fuzzy_pid_ff}_tuned.yaml of hammer_control, all four under the
+# same rules (hammer_control.cell.tuning: optimiser, budget, training set, seeds); ~6 min.
+TUNED := pid_tuned pid_ff_tuned fuzzy_pid_tuned fuzzy_pid_ff_tuned
 tune: setup
-	PYTHONPATH=$(SRC_PATH) $(VPY) -m hammer_control.cell.tune_pid
+	PYTHONPATH=$(SRC_PATH) $(VPY) -m hammer_control.cell.tuning $(TUNED)
+
+# The robustness campaign alone, into results/latest (make run also runs it).
+robustness: setup
+	PYTHONPATH=$(SRC_PATH) $(VPY) -m hammer_control.cell.robustness $(ROBUSTNESS_ARGS)
 
 # docs/img/hmi*.png: screenshots of the operator's page, taken by its browser test.
 hmi-screenshots: setup browser

@@ -47,18 +47,49 @@ EXPERIMENTS = (
 
 @dataclass(frozen=True)
 class ControllerSetup:
-    label: str  # tc, pid_paper, pid_tuned, fuzzy_pid
+    label: str  # CONTROLLER_LABELS
     mode: str  # the controller node's mode parameter
-    parameters: dict = field(default_factory=dict)
+    parameters: dict = field(default_factory=dict)  # the controller node's parameters
+
+    def config(self):
+        """The control law this setup gives the controller node (for the plain-Python harness)."""
+        from dataclasses import replace
+
+        from ..controllers import ControllerConfig
+
+        return replace(ControllerConfig(), mode=self.mode, **self.parameters).validate()
 
 
-CONTROLLER_LABELS = ("tc", "pid_paper", "pid_tuned", "fuzzy_pid")
+CONTROLLER_LABELS = ("tc", "tc_exact", "pid_paper", "pid_tuned", "pid_ff_tuned", "fuzzy_pid",
+                     "fuzzy_pid_tuned", "fuzzy_pid_ff_tuned")
+TUNED_LABELS = ("pid_tuned", "pid_ff_tuned", "fuzzy_pid_tuned", "fuzzy_pid_ff_tuned")
+# TC's error model: the operator's lever map, calibrated by hand, has its strike-side gain
+# (spool per ram speed down) this much too large; the return side is exact. 25 % puts TC's
+# forging errors at the order of the paper's TC (docs/CONTROL.md, "TC, the traditional control").
+TC_LEVER_MAP_ERROR = 1.25
 
 
-def controller_setups(tuned_gains: dict) -> tuple[ControllerSetup, ...]:
-    return (ControllerSetup("tc", "tc"), ControllerSetup("pid_paper", "pid"),
-            ControllerSetup("pid_tuned", "pid", dict(tuned_gains)),
-            ControllerSetup("fuzzy_pid", "fuzzy_pid"))
+def controller_setups(tuned: dict) -> tuple[ControllerSetup, ...]:
+    """Every compared controller; ``tuned``: label -> parameters of each tuned controller
+    (``tuning.load_tuned``)."""
+    from ..controllers import ControllerConfig
+    from .tuning import TUNED_CONTROLLERS
+
+    strike_map = TC_LEVER_MAP_ERROR * ControllerConfig().tc_spool_per_speed_down_s
+    setups = {"tc": ControllerSetup("tc", "tc", {"tc_spool_per_speed_down_s": strike_map}),
+              "tc_exact": ControllerSetup("tc_exact", "tc"),
+              "pid_paper": ControllerSetup("pid_paper", "pid"),
+              "fuzzy_pid": ControllerSetup("fuzzy_pid", "fuzzy_pid")}
+    for label in TUNED_LABELS:
+        setups[label] = ControllerSetup(label, TUNED_CONTROLLERS[label].mode, dict(tuned[label]))
+    return tuple(setups[label] for label in CONTROLLER_LABELS)
+
+
+def load_controller_setups() -> tuple[ControllerSetup, ...]:
+    """Every compared controller, the tuned ones from the package's config YAML."""
+    from .tuning import load_tuned
+
+    return controller_setups({label: load_tuned(label) for label in TUNED_LABELS})
 
 
 def experiment(name: str) -> Experiment:

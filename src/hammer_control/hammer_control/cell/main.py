@@ -2,7 +2,10 @@
 
 Lockstep (default): plant_sim, sensor_driver, controller, planner and the recorder in one
 process on one executor, advancing one control period per valve command; each of the
-paper's three experiments is run with TC, PID (paper gains), PID (tuned) and fuzzy-PID.
+paper's three experiments is run with every compared controller (experiments.CONTROLLER_LABELS:
+TC with a realistic and an exact lever map, PID and fuzzy-PID with the paper's and tuned gains,
+with and without feedforward), then the robustness campaign (``robustness``) runs in the
+plain-Python harness.
 Results go to results/<timestamp>/ (results/latest links to it).
 
 Realtime (--realtime): the same graph against the wall clock, until Ctrl-C, for driving by
@@ -37,13 +40,15 @@ def _add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="experiments to run (default: step constant fast)")
     parser.add_argument("--controllers", nargs="+", default=list(CONTROLLER_LABELS),
                         choices=list(CONTROLLER_LABELS), metavar="NAME",
-                        help="controllers to compare (default: tc pid_paper pid_tuned fuzzy_pid)")
+                        help=f"controllers to compare (default: {' '.join(CONTROLLER_LABELS)})")
     parser.add_argument("--results-dir", type=Path, default=DEFAULT_RESULTS,
                         help="where results/<timestamp>/ is created (default: results)")
     parser.add_argument("--no-bag", action="store_true", help="do not record bags of the runs")
     parser.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     parser.add_argument("--no-planner-evaluation", action="store_true",
                         help="skip the planner's closed-loop energy evaluation")
+    parser.add_argument("--no-robustness", action="store_true",
+                        help="skip the robustness campaign (python -m hammer_control.cell.robustness)")
     parser.add_argument("--sample-rate-hz", type=float, default=250.0, choices=(250.0, 1000.0))
 
 
@@ -62,7 +67,8 @@ def main(argv=None) -> int:
     return run_suite(experiments=args.experiments, controllers=args.controllers,
                        results_dir=args.results_dir, record_bags=not args.no_bag,
                        figures=not args.no_figures, sample_rate_hz=args.sample_rate_hz,
-                       planner_evaluation=not args.no_planner_evaluation)
+                       planner_evaluation=not args.no_planner_evaluation,
+                       robustness=not args.no_robustness)
 
 
 if __name__ == "__main__":

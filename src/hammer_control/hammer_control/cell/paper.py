@@ -15,7 +15,9 @@ PAPER_INDICES: dict[tuple[str, str], tuple[float, float, float, float]] = {
 }
 
 # Our controller labels -> the paper's controller they correspond to.
-PAPER_CONTROLLER_OF = {"tc": "tc", "pid_paper": "pid", "pid_tuned": "pid", "fuzzy_pid": "fuzzy_pid"}
+PAPER_CONTROLLER_OF = {"tc": "tc", "tc_exact": "tc", "pid_paper": "pid", "pid_tuned": "pid",
+                       "pid_ff_tuned": "pid", "fuzzy_pid": "fuzzy_pid", "fuzzy_pid_tuned": "fuzzy_pid",
+                       "fuzzy_pid_ff_tuned": "fuzzy_pid"}
 
 
 def paper_row(experiment: str, controller: str):

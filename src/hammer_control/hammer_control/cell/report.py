@@ -73,7 +73,7 @@ def markdown_table(rows: list[ResultRow]) -> str:
 def text_table(rows: list[ResultRow]) -> str:
     """The same, for a terminal."""
     table = _by_key(rows)
-    head = (f"{'experiment':<10} {'controller':<10} {'Imean':>7} {'Imax':>7} {'Isd':>7} {'Ico mA':>7}"
+    head = (f"{'experiment':<10} {'controller':<18} {'Imean':>7} {'Imax':>7} {'Isd':>7} {'Ico mA':>7}"
             f" | {'meas Imax':>9} {'meas Isd':>8} | {'paper Imean':>11} {'Imax':>7} {'Isd':>7} {'Ico':>5}")
     out = ["tracking error of the true ram position vs the reference, mm (paper Tables 3-5 beside)",
            head, "-" * len(head)]
@@ -86,6 +86,6 @@ def text_table(rows: list[ResultRow]) -> str:
         ptxt = (f"{paper[0]:>11.2f} {paper[1]:>7.2f} {paper[2]:>7.2f} {paper[3]:>5.2f}" if paper
                 else " " * 33)
         mtxt = f"{meas.imax_mm:>9.2f} {meas.isd_mm:>8.2f}" if meas else " " * 18
-        out.append(f"{r.experiment:<10} {r.controller:<10} {i.imean_mm:>7.2f} {i.imax_mm:>7.2f} "
+        out.append(f"{r.experiment:<10} {r.controller:<18} {i.imean_mm:>7.2f} {i.imax_mm:>7.2f} "
                    f"{i.isd_mm:>7.2f} {i.ico:>7.2f} | {mtxt} | {ptxt}")
     return "\n".join(out)

@@ -5,21 +5,21 @@ import json
 from pathlib import Path
 
 from ..results_dir import new_results_dir
-from .experiments import controller_setups, experiment
+from .experiments import experiment, load_controller_setups
 from .figures import experiment_figure, summary_figure
 from .report import ResultRow, markdown_table, text_table, write_csv
 from .runner import run_experiment
-from .tune_pid import load_tuned_gains
 
 
 def run_suite(*, experiments, controllers, results_dir: Path, record_bags: bool = True,
                 figures: bool = True, sample_rate_hz: float = 250.0, planner_evaluation: bool = True,
-                progress=None) -> int:
+                robustness: bool = True, progress=None) -> int:
     if progress is None:
         def progress(line: str) -> None:
             print(line, flush=True)
-    tuned = load_tuned_gains()
-    setups = [s for s in controller_setups(tuned) if s.label in controllers]
+    all_setups = load_controller_setups()
+    tuned = {s.label: s.parameters for s in all_setups if s.label.endswith("_tuned")}
+    setups = [s for s in all_setups if s.label in controllers]
     out = new_results_dir(Path(results_dir))
     progress(f"cell: lockstep at {sample_rate_hz:g} Hz, {len(experiments)} experiments x "
              f"{len(setups)} controllers -> {out}")
@@ -44,14 +44,15 @@ def run_suite(*, experiments, controllers, results_dir: Path, record_bags: bool 
             truth = rows[-2].indices
             timing.append({"experiment": exp_name, "controller": setup.label, "sim_s": log.sim_s,
                            "loop_wall_s": log.loop_wall_s, "run_wall_s": log.wall_s})
-            progress(f"[{n}/{total}] {exp_name:<8} {setup.label:<9} Imax {truth.imax_mm:7.2f} mm  "
+            progress(f"[{n}/{total}] {exp_name:<8} {setup.label:<18} Imax {truth.imax_mm:7.2f} mm  "
                      f"Isd {truth.isd_mm:6.2f} mm  Ico {truth.ico:5.2f} mA  "
                      f"({log.sim_s:.0f} s simulated in {log.loop_wall_s:.1f} s, "
                      f"{log.realtime_factor:.1f}x real time)")
     write_csv(rows, out / "indices.csv")
     (out / "indices.md").write_text(markdown_table(rows))
     (out / "timing.json").write_text(json.dumps(timing, indent=2) + "\n")
-    (out / "pid_tuned.json").write_text(json.dumps(tuned, indent=2) + "\n")
+    (out / "pid_tuned.json").write_text(json.dumps(tuned["pid_tuned"], indent=2) + "\n")
+    (out / "tuned.json").write_text(json.dumps(tuned, indent=2) + "\n")
     if figures:
         for exp_name, runs in logs.items():
             experiment_figure(exp_name, runs, out / f"{exp_name}.png")
@@ -75,8 +76,17 @@ def run_suite(*, experiments, controllers, results_dir: Path, record_bags: bool 
         progress(f"planner: energy_mae_pct {report['energy_mae_pct']:.2f} % (target <= 3 %), "
                  f"pass_height_error_mm {report['pass_height_error_mm']:.3f} mm (target <= 1 mm)"
                  f" -> {out}/planner.json, planner.md")
+    if robustness:
+        from .robustness import run_campaign, write_outputs
+        from .robustness_report import text_summary
+
+        progress("robustness campaign (python -m hammer_control.cell.robustness) ...")
+        campaign = run_campaign(setups, progress=progress)
+        progress(text_summary(write_outputs(campaign, out, figure=figures)))
     progress(f"results: {out}/indices.csv, indices.md"
              + (", step.png, constant.png, fast.png, summary.png" if figures else "")
              + (", blows.json" + (", blows.png" if figures else "") if planner_evaluation else "")
+             + (", robustness.csv, robustness_planner.csv, robustness.json"
+                + (", robustness.png" if figures else "") if robustness else "")
              + (", bags/" if record_bags else ""))
     return 0

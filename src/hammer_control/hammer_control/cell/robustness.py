@@ -1,0 +1,278 @@
+"""Robustness campaign: every controller on constant and fast forging over seeded plant variants.
+
+    python -m hammer_control.cell.robustness [--variants 30] [--seed 0] [--jobs 2] [--out DIR]
+
+Runs in the simulation harness (:mod:`hammer_control.harness`: reduced plant, sensor driver
+core, cascade controller, the reference through the reference generator, 250 Hz; no ROS):
+- variant 0 is the nominal plant, variants 1..N are drawn from ``RANGES`` (uniform, from
+  ``numpy.random.default_rng(seed)``; the sensor-noise seed of variant k is k);
+- the compressible reference model (:mod:`hammer_plant.reference`) at nominal, as variant
+  ``reference``;
+- the planner's delivered-energy MAE after three learning blows on every reduced-model
+  variant (the planner commissioned once on the nominal plant, as at hand-over; then the
+  plant drifts): continuous blows at ``PLANNER_LEVEL`` of the maximum energy.
+Writes ``robustness.csv`` (one row per controller, experiment and variant, with the
+variant's parameters), ``robustness_planner.csv``, ``robustness.json`` (the summary) and
+``robustness.png`` (box plots of Imax and Isd per controller) into ``--out``
+(default: the directory results/latest points at).  Deterministic for a seed, whatever
+``--jobs``.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+EXPERIMENT_NAMES = ("constant", "fast")
+DEFAULT_VARIANTS = 30
+
+
+@dataclass(frozen=True)
+class Range:
+    low: float
+    high: float
+    unit: str
+    why: str
+
+
+# Multipliers of the nominal value (unit "x") or absolute values; docs/CONTROL.md gives the
+# sources ("Robustness campaign").
+RANGES = {
+    "supply_pressure": Range(0.85, 1.05, "x 14 MPa", "accumulator precharge loss and pump compensator drift"),
+    "coulomb_friction": Range(0.5, 2.0, "x 1500 N", "seal wear and oil temperature through a shift"),
+    "viscous_friction": Range(0.5, 2.0, "x 150 N s/m", "oil viscosity from 40 to 60 C"),
+    "ram_mass": Range(0.95, 1.25, "x 760 kg", "ram plus upper die: light to heavy die sets"),
+    "valve_null_offset_ma": Range(-0.6, 0.6, "mA", "servo-valve null shift, +-3 % of rated current"),
+    "window_gradient": Range(0.8, 1.2, "x", "strike and return area gradients: machining tolerance and edge wear"),
+    "notch_gradient": Range(0.8, 1.2, "x 0.02 m", "metering-notch area gradient: same"),
+    "slave_time_constant": Range(0.5, 2.0, "x 8 ms", "slave spool follow-up lag: pilot supply and wear"),
+    "noise_scale": Range(1.0, 3.0, "x", "sensor noise: cable and grounding, x1 to x3"),
+    "bulk_modulus": Range(0.6, 1.1, "x 1.2 GPa", "entrained air and hose compliance"),
+}
+VARIANT_COLUMNS = tuple(RANGES)
+
+
+def draw_variants(count: int, seed: int) -> list[dict]:
+    """Variant 0 nominal, then ``count`` drawn from RANGES; each {name: value} plus ``variant``."""
+    rng = np.random.default_rng(seed)
+    nominal = {name: (0.0 if name == "valve_null_offset_ma" else 1.0) for name in RANGES}
+    variants = [dict(nominal, variant="0", noise_seed=0)]
+    for k in range(1, count + 1):
+        drawn = {name: float(rng.uniform(r.low, r.high)) for name, r in RANGES.items()}
+        variants.append(dict(drawn, variant=str(k), noise_seed=k))
+    return variants
+
+
+def reference_variant() -> dict:
+    nominal = draw_variants(0, 0)[0]
+    return dict(nominal, variant="reference")
+
+
+def plant_setup(variant: dict):
+    """The harness's plant set-up of a variant."""
+    from hammer_plant.params import PlantParams, with_changes
+
+    from ..harness import PlantSetup
+
+    p = PlantParams()
+    supply = p.accumulator.supply_pressure_pa * variant["supply_pressure"]
+    mv = p.main_valve
+    params = with_changes(
+        p,
+        accumulator={"supply_pressure_pa": supply},
+        servo_valve={"supply_pressure_pa": p.servo_valve.supply_pressure_pa * variant["supply_pressure"]},
+        main_cylinder={"coulomb_friction_n": p.main_cylinder.coulomb_friction_n * variant["coulomb_friction"],
+                       "viscous_friction_n_s_per_m":
+                           p.main_cylinder.viscous_friction_n_s_per_m * variant["viscous_friction"],
+                       "ram_mass_kg": p.main_cylinder.ram_mass_kg * variant["ram_mass"]},
+        main_valve={"strike_area_gradient_m": mv.strike_area_gradient_m * variant["window_gradient"],
+                    "return_area_gradient_m": mv.return_area_gradient_m * variant["window_gradient"],
+                    "strike_notch_gradient_m": mv.strike_notch_gradient_m * variant["notch_gradient"],
+                    "slave_time_constant_s": mv.slave_time_constant_s * variant["slave_time_constant"]},
+        fluid={"bulk_modulus_pa": p.fluid.bulk_modulus_pa * variant["bulk_modulus"]})
+    return PlantSetup(params, seed=int(variant["noise_seed"]), noise_scale=variant["noise_scale"],
+                      valve_null_offset_ma=variant["valve_null_offset_ma"],
+                      model="reference" if variant["variant"] == "reference" else "reduced")
+
+
+def run_tracking(task: tuple) -> dict:
+    """One controller on one experiment and variant; the row of robustness.csv."""
+    label, mode, parameters, experiment_name, variant = task
+    from ..harness import track
+    from .experiments import ControllerSetup, experiment
+    from .indices import tracking_indices
+
+    exp = experiment(experiment_name)
+    run = track(ControllerSetup(label, mode, parameters).config(), exp.reference(0.004),
+                plant_setup(variant), sensor="driver")
+    idx = tracking_indices(run.reference_m, run.truth_m, run.current_ma)
+    return {"controller": label, "experiment": experiment_name, **idx.as_row(), **variant}
+
+
+PLANNER_LEVEL = 0.6
+
+
+def run_planner(task: tuple) -> dict:
+    """The planner's energy MAE on one variant (blows after three learning ones)."""
+    config, variant = task
+    from ..planner import evaluate as ev
+    from ..planner.closed_loop import ClosedLoop, run_program
+    from ..planner.programs import BlowProgram, ContinuousBlows
+
+    top = config.max_energy_j(ev.BILLET_HEIGHT_M)
+    requested = PLANNER_LEVEL * top * 0.999  # just inside the limit, as the evaluation's
+    loop = ClosedLoop(ram_height_m=ev.START_HEIGHT_M, workpiece_height_m=ev.BILLET_HEIGHT_M, measured=True,
+                      plant=plant_setup(variant))
+    rate = min(ev.EVAL_RATE_PER_MIN, ev.max_rate_per_min(config, requested))
+    blows = ev.LEARNING_BLOWS + ev.SCORED_BLOWS
+    program = BlowProgram(config, ContinuousBlows(requested, rate, blows), ev.BILLET_HEIGHT_M)
+    result = run_program(loop, program, max_time_s=30.0)
+    delivered = [o.true_energy_j for o in result.outcomes]
+    scored = [abs(100.0 * (e - requested) / requested) for e in delivered[ev.LEARNING_BLOWS:]]
+    mae = sum(scored) / len(scored) if len(scored) == ev.SCORED_BLOWS else float("nan")
+    return {"variant": variant["variant"], "requested_j": requested, "blows": len(delivered),
+            "energy_mae_pct": mae, **{k: variant[k] for k in VARIANT_COLUMNS}}
+
+
+def tracking_tasks(setups, variants, experiments=EXPERIMENT_NAMES, reference=True) -> list[tuple]:
+    tasks = []
+    extra = [reference_variant()] if reference else []
+    for variant in list(variants) + extra:
+        for exp in experiments:
+            for s in setups:
+                tasks.append((s.label, s.mode, dict(s.parameters), exp, variant))
+    return tasks
+
+
+def _map(function, tasks, jobs: int, progress, what: str):
+    """Results in task order (deterministic whatever ``jobs``), a progress line per tenth."""
+    results = []
+    step = max(1, len(tasks) // 10)
+    start = time.perf_counter()
+
+    def report(n):
+        if n % step == 0 or n == len(tasks):
+            progress(f"robustness: {what} {n}/{len(tasks)} ({time.perf_counter() - start:.0f} s)")
+
+    if jobs <= 1:
+        for n, task in enumerate(tasks, 1):
+            results.append(function(task))
+            report(n)
+        return results
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    # spawn: the caller (the cell) may hold ROS threads, which a fork would copy half-way.
+    with ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
+        for n, row in enumerate(pool.map(function, tasks, chunksize=4), 1):
+            results.append(row)
+            report(n)
+    return results
+
+
+def commissioned_planner():
+    """The planner commissioned on the nominal plant with the sensor chain (the evaluation's)."""
+    from ..planner import evaluate as ev
+    from ..planner.programs import PlannerConfig
+    from hammer_plant.params import PlantParams
+
+    saved, ev.MEASURED = ev.MEASURED, True
+    try:
+        config, _ = ev.commission(PlannerConfig(), PlantParams())
+    finally:
+        ev.MEASURED = saved
+    return config
+
+
+def run_campaign(setups, variant_count: int = DEFAULT_VARIANTS, seed: int = 0, jobs: int = 2,
+                 experiments=EXPERIMENT_NAMES, reference: bool = True, planner: bool = True,
+                 progress=print) -> dict:
+    """The campaign's rows: {"tracking": [...], "planner": [...]}."""
+    variants = draw_variants(variant_count, seed)
+    tasks = tracking_tasks(setups, variants, experiments, reference)
+    progress(f"robustness: {len(setups)} controllers x {len(experiments)} experiments x "
+             f"{len(variants)} variants{' + the reference model' if reference else ''} "
+             f"({len(tasks)} runs, {jobs} jobs)")
+    rows = {"tracking": _map(run_tracking, tasks, jobs, progress, "tracking runs"), "planner": []}
+    if planner:
+        config = commissioned_planner()
+        rows["planner"] = _map(run_planner, [(config, v) for v in variants], jobs, progress, "planner runs")
+    return rows
+
+
+def write_csv(rows: list[dict], path: Path) -> None:
+    if not rows:
+        path.write_text("")
+        return
+    with path.open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        for row in rows:
+            writer.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in row.items()})
+
+
+def read_csv(path: Path) -> list[dict]:
+    with path.open(newline="") as f:
+        rows = list(csv.DictReader(f))
+    numeric = {"imean_mm", "imax_mm", "isd_mm", "ico", "energy_mae_pct", "requested_j", *VARIANT_COLUMNS}
+    return [{k: (float(v) if k in numeric else v) for k, v in row.items()} for row in rows]
+
+
+def write_outputs(rows: dict, out: Path, figure: bool = True) -> dict:
+    from .robustness_report import robustness_figure, summarise
+
+    out.mkdir(parents=True, exist_ok=True)
+    write_csv(rows["tracking"], out / "robustness.csv")
+    write_csv(rows["planner"], out / "robustness_planner.csv")
+    summary = summarise(rows["tracking"], rows["planner"])
+    (out / "robustness.json").write_text(json.dumps(summary, indent=2) + "\n")
+    if figure:
+        robustness_figure(rows["tracking"], out / "robustness.png")
+    return summary
+
+
+def main(argv=None) -> int:
+    from .experiments import CONTROLLER_LABELS
+
+    parser = argparse.ArgumentParser(prog="python -m hammer_control.cell.robustness", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--variants", type=int, default=DEFAULT_VARIANTS,
+                        help=f"plant variants drawn beside the nominal one (default {DEFAULT_VARIANTS})")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the variants' draw (default 0)")
+    parser.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1),
+                        help="worker processes (default: 2, or 1 on one core)")
+    parser.add_argument("--controllers", nargs="+", default=list(CONTROLLER_LABELS),
+                        choices=list(CONTROLLER_LABELS), metavar="NAME")
+    parser.add_argument("--no-reference-model", action="store_true",
+                        help="skip the compressible reference model's runs")
+    parser.add_argument("--no-planner", action="store_true", help="skip the planner's energy runs")
+    parser.add_argument("--out", type=Path, default=None,
+                        help="output directory (default: the one results/latest points at)")
+    args = parser.parse_args(argv)
+    if args.variants < 0 or args.jobs < 1:
+        parser.error("--variants must be >= 0 and --jobs >= 1")
+    from ..results_dir import latest_results_dir
+    from .experiments import load_controller_setups
+    from .robustness_report import text_summary
+
+    out = args.out if args.out is not None else latest_results_dir(Path("results"))
+    setups = [s for s in load_controller_setups() if s.label in args.controllers]
+    start = time.perf_counter()
+    rows = run_campaign(setups, args.variants, args.seed, args.jobs, reference=not args.no_reference_model,
+                        planner=not args.no_planner, progress=lambda s: print(s, flush=True))
+    summary = write_outputs(rows, out)
+    print(text_summary(summary))
+    print(f"robustness: {time.perf_counter() - start:.0f} s -> {out}/robustness.csv, robustness_planner.csv, "
+          "robustness.json, robustness.png", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -17,7 +17,8 @@ def test_short_suite_writes_table_csv_figures_and_bag(tmp_path, monkeypatch):
     monkeypatch.setattr("hammer_control.cell.experiments.EXPERIMENTS", short)
     lines = []
     code = suite.run_suite(experiments=["constant"], controllers=["pid_paper", "fuzzy_pid"],
-                           results_dir=tmp_path, planner_evaluation=False, progress=lines.append)
+                           results_dir=tmp_path, planner_evaluation=False, robustness=False,
+                           progress=lines.append)
     assert code == 0
     out = (tmp_path / "latest").resolve()
     with open(out / "indices.csv") as handle:

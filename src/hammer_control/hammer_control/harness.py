@@ -38,13 +38,13 @@ class _ReferencePlantAdapter:
     """The compressible reference plant behind the reduced plant's interface (truth as
     attributes, sensor volts through the same transducer model)."""
 
-    def __init__(self, params, seed: int) -> None:
+    def __init__(self, params, seed: int, substep_s: float) -> None:
         from types import SimpleNamespace
 
         from hammer_plant.reference import ReferencePlant
         from hammer_plant.transducers import Transducers
 
-        self._plant = ReferencePlant(params)
+        self._plant = ReferencePlant(params, substep_s=substep_s)
         self.params = params
         self.transducers = Transducers(params, seed=seed)
         self.valve_null_offset_ma = 0.0
@@ -87,6 +87,7 @@ class PlantSetup:
     noise_scale: float = 1.0           # multiplies both channels' sensor noise
     valve_null_offset_ma: float = 0.0  # servo-valve null shift added to every command
     model: str = "reduced"             # PLANT_MODELS
+    reference_substep_s: float = 2e-5  # the reference model's integration substep (its default)
 
 
 class Harness:
@@ -107,7 +108,7 @@ class Harness:
         if setup.model == "reduced":
             self.plant = HammerPlant(params, seed=setup.seed)
         else:
-            self.plant = _ReferencePlantAdapter(params, setup.seed)
+            self.plant = _ReferencePlantAdapter(params, setup.seed, setup.reference_substep_s)
         self.plant.reset(ram_height_m=ram_height_m, workpiece_height_m=workpiece_height_m)
         if setup.noise_scale != 1.0:
             self.plant.transducers.set_noise_scale(setup.noise_scale)

@@ -16,33 +16,101 @@ from .report import markdown_table, read_csv
 
 FIGURES = ("step.png", "constant.png", "fast.png", "summary.png")
 BLOWS_FIGURE = "blows.png"
-COMPARED = ("tc", "pid_paper", "pid_tuned")
+ROBUSTNESS_FIGURE = "robustness.png"
+# The issue's targets: the best controller's nominal Imax (mm) per forging experiment, its
+# worst case over the campaign at most this many times its nominal.
+IMAX_TARGET_MM = {"constant": 1.5, "fast": 3.0}
+WORST_OVER_NOMINAL_TARGET = 2.0
+# (fuzzy-PID row, the rows it is compared with): the paper's claim, then the same under the
+# same tuning rules.
+COMPARED = (("fuzzy_pid", ("tc", "pid_paper", "pid_tuned")),
+            ("fuzzy_pid_tuned", ("pid_tuned",)),
+            ("fuzzy_pid_ff_tuned", ("pid_ff_tuned",)))
 
 
 def verdicts(rows) -> list[str]:
-    """Plain statements: does fuzzy-PID have a smaller Imax and Isd than each other controller?"""
+    """Plain statements: does each fuzzy-PID row have a smaller Imax and Isd than its comparison?"""
     table = {(r.experiment, r.controller): r.indices for r in rows if r.source == "truth"}
     lines = []
     for exp in ("constant", "fast"):
-        fuzzy = table.get((exp, "fuzzy_pid"))
-        if fuzzy is None:
-            continue
-        for other in COMPARED:
-            o = table.get((exp, other))
-            if o is None:
+        for fuzzy_label, others in COMPARED:
+            fuzzy = table.get((exp, fuzzy_label))
+            if fuzzy is None:
                 continue
-            imax = "smaller" if fuzzy.imax_mm < o.imax_mm else "not smaller"
-            isd = "smaller" if fuzzy.isd_mm < o.isd_mm else "not smaller"
-            lines.append(f"- {exp} forging, fuzzy-PID vs {other}: Imax {fuzzy.imax_mm:.2f} vs "
-                         f"{o.imax_mm:.2f} mm ({imax}), Isd {fuzzy.isd_mm:.2f} vs {o.isd_mm:.2f} mm ({isd}).")
+            for other in others:
+                o = table.get((exp, other))
+                if o is None:
+                    continue
+                imax = "smaller" if fuzzy.imax_mm < o.imax_mm else "not smaller"
+                isd = "smaller" if fuzzy.isd_mm < o.isd_mm else "not smaller"
+                name = "fuzzy-PID" if fuzzy_label == "fuzzy_pid" else fuzzy_label
+                lines.append(f"- {exp} forging, {name} vs {other}: Imax {fuzzy.imax_mm:.2f} vs "
+                             f"{o.imax_mm:.2f} mm ({imax}), Isd {fuzzy.isd_mm:.2f} vs {o.isd_mm:.2f} mm ({isd}).")
     return lines
+
+
+def targets(rows, summary: dict | None) -> list[str]:
+    """Plain statements on the targets, with the numbers, met or not."""
+    table = {(r.experiment, r.controller): r.indices for r in rows if r.source == "truth"}
+    lines = []
+    for exp, target in IMAX_TARGET_MM.items():
+        candidates = {c: i for (e, c), i in table.items() if e == exp}
+        if not candidates:
+            continue
+        best = min(candidates, key=lambda c: candidates[c].imax_mm)
+        imax = candidates[best].imax_mm
+        lines.append(f"- {exp} forging, best controller on the nominal plant (the graph run above): "
+                     f"`{best}`, Imax {imax:.2f} mm against the target <= {target:g} mm: "
+                     + ("**met**." if imax <= target else f"**not met** ({imax / target:.2f} x the target)."))
+        entry = (summary or {}).get("experiments", {}).get(exp, {}).get(best)
+        if entry:
+            ratio = entry["worst_over_nominal_imax"]
+            lines.append(f"- {exp} forging, `{best}` over the campaign: worst Imax {entry['imax_mm']['worst']:.2f} mm, "
+                         f"{ratio:.2f} x its nominal {entry['nominal']['imax_mm']:.2f} mm (harness) against "
+                         f"<= {WORST_OVER_NOMINAL_TARGET:g} x: " + ("**met**." if ratio <= WORST_OVER_NOMINAL_TARGET
+                                                                   else "**not met**."))
+    for exp in IMAX_TARGET_MM:
+        t = (summary or {}).get("experiments", {}).get(exp, {})
+        if "fuzzy_pid_tuned" in t and "pid_tuned" in t:
+            f, p = t["fuzzy_pid_tuned"]["imax_mm"]["worst"], t["pid_tuned"]["imax_mm"]["worst"]
+            lines.append(f"- {exp} forging, worst-case Imax over the campaign: fuzzy_pid_tuned {f:.2f} mm, "
+                         f"pid_tuned {p:.2f} mm: fuzzy_pid_tuned " + ("**smaller** (target met)." if f < p else
+                                                                      "**not smaller** (target not met)."))
+    return lines
+
+
+def robustness_lines(results: Path, figure_dir_rel: str) -> tuple[list[str], dict | None]:
+    path = results / "robustness.json"
+    if not path.exists():
+        return [], None
+    from .robustness import RANGES
+    from .robustness_report import markdown_section
+
+    summary = json.loads(path.read_text())
+    lines = ["## Robustness campaign", "",
+             "From the same `make run` (`python -m hammer_control.cell.robustness`; rows in",
+             "`robustness.csv` beside the results): every controller on constant and fast forging in the",
+             "simulation harness (reduced plant, sensor driver core, controller core, 250 Hz, no ROS),",
+             "variant 0 the nominal plant, the others drawn uniformly (seed 0) from the ranges below",
+             "(their sources: docs/CONTROL.md, \"Robustness campaign\"); mean, p90 and worst over the",
+             "reduced-model variants; the compressible reference model at nominal in the last column.",
+             "Indices in mm of the true ram position; **bold**: the smallest in its column.", "",
+             "| varied | range | why |", "|---|---|---|"]
+    for name, r in RANGES.items():
+        lines.append(f"| {name} | {r.low:g} .. {r.high:g} {r.unit} | {r.why} |")
+    lines += ["", *markdown_section(summary)]
+    if (results / ROBUSTNESS_FIGURE).exists():
+        lines += [f"![{ROBUSTNESS_FIGURE}]({figure_dir_rel}/{ROBUSTNESS_FIGURE})", ""]
+    return lines, summary
 
 
 def render(results: Path, figure_dir_rel: str) -> str:
     rows = read_csv(results / "indices.csv")
     timing = json.loads((results / "timing.json").read_text()) if (results / "timing.json").exists() else []
     tuned = json.loads((results / "pid_tuned.json").read_text()) if (results / "pid_tuned.json").exists() else {}
+    every_tuned = json.loads((results / "tuned.json").read_text()) if (results / "tuned.json").exists() else {}
     wins = verdicts(rows)
+    robust, summary = robustness_lines(results, figure_dir_rel)
     all_better = bool(wins) and all("(smaller)" in w and w.count("(smaller)") == 2 for w in wins)
     out = [
         "# Results: the paper's experiments in the simulated cell",
@@ -64,15 +132,22 @@ def render(results: Path, figure_dir_rel: str) -> str:
         f"  within {STEP_WINDOW_BAND_M * 1e3:g} mm of the target (the rise is a commanded stroke, not tracking;",
         "  the paper's step Imax under 10 mm can only be read that way). Constant and fast forging:",
         f"  {DURATION_S['constant']:g} s and {DURATION_S['fast']:g} s from t = 0.",
-        "- `pid_paper`: kp 100, ki 200, kd -5 (servo mm per ram m, see docs/CONTROL.md).",
-        f"- `pid_tuned`: {tuned.get('kp', float('nan')):.2f} / {tuned.get('ki', float('nan')):.2f} / "
-        f"{tuned.get('kd', float('nan')):.3f}, from `python -m hammer_control.cell.tune_pid`"
-        " (Nelder-Mead on the constant-forging RMS error in the plain-Python loop; step and fast",
-        "  forging were not seen by the optimiser).",
-        "- `fuzzy_pid`: the paper's rule table tuning the paper's gains online (docs/CONTROL.md).",
-        "- `tc`: the lever map without feedback from the ram (docs/CONTROL.md). The simulated valve",
-        "  is exactly the characteristic the map assumes, which no real operator's hand is, so TC",
-        "  here is an upper bound on what the traditional control can do.",
+        "- `pid_paper`: kp 100, ki 200, kd -5 (servo mm per ram m, see docs/CONTROL.md); `fuzzy_pid`: the",
+        "  paper's rule table tuning the paper's gains online. Neither has feedforward.",
+        "- The tuned rows, all four under the same rules (`python -m hammer_control.cell.tuning`, `make tune`:",
+        "  Nelder-Mead, the same budget of closed-loop runs, the same training set of two sines and a step",
+        "  train that are not the paper's references, the same noise seed; docs/CONTROL.md): `pid_tuned`",
+        "  (the PID's gains), `fuzzy_pid_tuned` (the base gains k' and the five fuzzy factors together),",
+        "  `pid_ff_tuned` and `fuzzy_pid_ff_tuned` (the same plus the reference-velocity feedforward",
+        "  through the valve characteristic, `velocity_feedforward_scale`). Their values:",
+        *[f"  `{label}`: " + ", ".join(f"{k} {v:.4g}" for k, v in values.items()) + ";"
+          for label, values in every_tuned.items()],
+        f"  (`pid_tuned` kp/ki/kd {tuned.get('kp', float('nan')):.2f} / {tuned.get('ki', float('nan')):.2f} / "
+        f"{tuned.get('kd', float('nan')):.3f}).",
+        "- `tc`: the lever map without feedback from the ram, with an operator's calibration error: the",
+        "  strike-side map 25 % too large (docs/CONTROL.md, \"TC, the traditional control\"). `tc_exact`: the",
+        "  same with the exact map, which is the simulator's own characteristic: an upper bound on what",
+        "  the traditional control can do, not a realistic TC.",
         "",
         "## Tracking indices beside the paper's Tables 3-5",
         "",
@@ -81,22 +156,23 @@ def render(results: Path, figure_dir_rel: str) -> str:
         "",
         *wins,
         "",
-        ("Fuzzy-PID has a smaller Imax and Isd than both PIDs and TC in the constant- and fast-forging "
-         "experiments." if all_better else
-         "Fuzzy-PID does **not** have a smaller Imax and Isd than every other controller in both "
-         "forging experiments here; the lines above say where it does and where it does not. The "
+        ("Every fuzzy-PID row has a smaller Imax and Isd than the rows it is compared with in the "
+         "constant- and fast-forging experiments." if all_better else
+         "The fuzzy-PID rows do **not** have a smaller Imax and Isd than every row they are compared with "
+         "in both forging experiments here; the lines above say where they do and where they do not. The "
          "paper's ordering (fuzzy-PID best) is reproduced only where the lines above say so."),
         "",
-        "Reading: the paper's gains (kp 100, ki 200, kd -5) are far from what this plant allows,",
-        "and the rule table only nudges them (kp by at most +-30 % of its scale): fuzzy-PID stays",
-        "close to the paper-gain PID it starts from, a little better on the slow constant-forging",
-        "reference and no better on the fast one. A PID whose gains were optimised once for the",
-        "plant beats both by a wide margin, and TC looks excellent only because the simulated",
-        "valve is exactly the lever map TC assumes (with the map 25 % off it is several times",
-        "worse, see docs/CONTROL.md). The search over the fuzzy quantisation and scale factors",
-        "with the rule table fixed, and why the table's kp action hurts on the rising reversal,",
-        "are in docs/CONTROL.md.",
+        "## Targets",
         "",
+        *targets(rows, summary),
+        "",
+        "What limits the nominal Imax: in fast forging the reference starts at its full speed (0.25",
+        "m/s) from a ram at rest, so the largest error of every controller with feedback occurs in the",
+        "first 30 ms, while the pilot, the slave spool and the ram get moving (docs/CONTROL.md,",
+        "\"Results of the fair comparison\"); in constant forging the reversals, where Coulomb friction",
+        "holds the ram while the spool crosses the overlap.",
+        "",
+        *robust,
         "## Figures",
         "",
     ]
@@ -152,7 +228,7 @@ def main(argv=None) -> int:
         return 2
     fig_dir = args.doc.parent / "img" / "results"
     fig_dir.mkdir(parents=True, exist_ok=True)
-    for fig in FIGURES + (BLOWS_FIGURE,):
+    for fig in FIGURES + (BLOWS_FIGURE, ROBUSTNESS_FIGURE):
         if (results / fig).exists():
             shutil.copyfile(results / fig, fig_dir / fig)
     args.doc.write_text(render(results, "img/results"))

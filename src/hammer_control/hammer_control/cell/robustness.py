@@ -75,7 +75,13 @@ def reference_variant() -> dict:
     return dict(nominal, variant="reference")
 
 
-def plant_setup(variant: dict):
+# The reference model's integration substep in the campaign: 50 us instead of its default
+# 20 us keeps the campaign within make run's budget; --reference-substep-s 2e-5 reruns it at
+# the default.
+REFERENCE_SUBSTEP_S = 5e-5
+
+
+def plant_setup(variant: dict, reference_substep_s: float = REFERENCE_SUBSTEP_S):
     """The harness's plant set-up of a variant."""
     from hammer_plant.params import PlantParams, with_changes
 
@@ -99,19 +105,20 @@ def plant_setup(variant: dict):
         fluid={"bulk_modulus_pa": p.fluid.bulk_modulus_pa * variant["bulk_modulus"]})
     return PlantSetup(params, seed=int(variant["noise_seed"]), noise_scale=variant["noise_scale"],
                       valve_null_offset_ma=variant["valve_null_offset_ma"],
-                      model="reference" if variant["variant"] == "reference" else "reduced")
+                      model="reference" if variant["variant"] == "reference" else "reduced",
+                      reference_substep_s=reference_substep_s)
 
 
 def run_tracking(task: tuple) -> dict:
     """One controller on one experiment and variant; the row of robustness.csv."""
-    label, mode, parameters, experiment_name, variant = task
+    label, mode, parameters, experiment_name, variant, substep_s = task
     from ..harness import track
     from .experiments import ControllerSetup, experiment
     from .indices import tracking_indices
 
     exp = experiment(experiment_name)
     run = track(ControllerSetup(label, mode, parameters).config(), exp.reference(0.004),
-                plant_setup(variant), sensor="driver")
+                plant_setup(variant, substep_s), sensor="driver")
     idx = tracking_indices(run.reference_m, run.truth_m, run.current_ma)
     return {"controller": label, "experiment": experiment_name, **idx.as_row(), **variant}
 
@@ -141,39 +148,28 @@ def run_planner(task: tuple) -> dict:
             "energy_mae_pct": mae, **{k: variant[k] for k in VARIANT_COLUMNS}}
 
 
-def tracking_tasks(setups, variants, experiments=EXPERIMENT_NAMES, reference=True) -> list[tuple]:
+def tracking_tasks(setups, variants, experiments=EXPERIMENT_NAMES, reference=True,
+                   reference_substep_s: float = REFERENCE_SUBSTEP_S) -> list[tuple]:
+    """The runs, the reference model's first (the slowest: started first, they share the workers)."""
     tasks = []
-    extra = [reference_variant()] if reference else []
-    for variant in list(variants) + extra:
+    first = [reference_variant()] if reference else []
+    for variant in first + list(variants):
         for exp in experiments:
             for s in setups:
-                tasks.append((s.label, s.mode, dict(s.parameters), exp, variant))
+                tasks.append((s.label, s.mode, dict(s.parameters), exp, variant, reference_substep_s))
     return tasks
 
 
-def _map(function, tasks, jobs: int, progress, what: str):
-    """Results in task order (deterministic whatever ``jobs``), a progress line per tenth."""
+def _map(function, tasks, pool, progress, what: str):
+    """Results in task order (deterministic whatever the pool), a progress line per tenth."""
     results = []
     step = max(1, len(tasks) // 10)
     start = time.perf_counter()
-
-    def report(n):
+    mapped = map(function, tasks) if pool is None else pool.map(function, tasks)
+    for n, row in enumerate(mapped, 1):
+        results.append(row)
         if n % step == 0 or n == len(tasks):
             progress(f"robustness: {what} {n}/{len(tasks)} ({time.perf_counter() - start:.0f} s)")
-
-    if jobs <= 1:
-        for n, task in enumerate(tasks, 1):
-            results.append(function(task))
-            report(n)
-        return results
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor
-
-    # spawn: the caller (the cell) may hold ROS threads, which a fork would copy half-way.
-    with ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
-        for n, row in enumerate(pool.map(function, tasks, chunksize=4), 1):
-            results.append(row)
-            report(n)
     return results
 
 
@@ -193,17 +189,28 @@ def commissioned_planner():
 
 def run_campaign(setups, variant_count: int = DEFAULT_VARIANTS, seed: int = 0, jobs: int = 2,
                  experiments=EXPERIMENT_NAMES, reference: bool = True, planner: bool = True,
-                 progress=print) -> dict:
+                 reference_substep_s: float = REFERENCE_SUBSTEP_S, progress=print) -> dict:
     """The campaign's rows: {"tracking": [...], "planner": [...]}."""
     variants = draw_variants(variant_count, seed)
-    tasks = tracking_tasks(setups, variants, experiments, reference)
+    tasks = tracking_tasks(setups, variants, experiments, reference, reference_substep_s)
     progress(f"robustness: {len(setups)} controllers x {len(experiments)} experiments x "
              f"{len(variants)} variants{' + the reference model' if reference else ''} "
              f"({len(tasks)} runs, {jobs} jobs)")
-    rows = {"tracking": _map(run_tracking, tasks, jobs, progress, "tracking runs"), "planner": []}
+    if jobs <= 1:
+        return _campaign(tasks, variants, planner, None, progress)
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    # spawn: the caller (the cell) may hold ROS threads, which a fork would copy half-way.
+    with ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
+        return _campaign(tasks, variants, planner, pool, progress)
+
+
+def _campaign(tasks, variants, planner, pool, progress) -> dict:
+    rows = {"tracking": _map(run_tracking, tasks, pool, progress, "tracking runs"), "planner": []}
     if planner:
         config = commissioned_planner()
-        rows["planner"] = _map(run_planner, [(config, v) for v in variants], jobs, progress, "planner runs")
+        rows["planner"] = _map(run_planner, [(config, v) for v in variants], pool, progress, "planner runs")
     return rows
 
 
@@ -253,11 +260,14 @@ def main(argv=None) -> int:
     parser.add_argument("--no-reference-model", action="store_true",
                         help="skip the compressible reference model's runs")
     parser.add_argument("--no-planner", action="store_true", help="skip the planner's energy runs")
+    parser.add_argument("--reference-substep-s", type=float, default=REFERENCE_SUBSTEP_S,
+                        help=f"integration substep of the reference model (default {REFERENCE_SUBSTEP_S:g} s; "
+                             "its own default, 2e-5 s, takes several times longer)")
     parser.add_argument("--out", type=Path, default=None,
                         help="output directory (default: the one results/latest points at)")
     args = parser.parse_args(argv)
-    if args.variants < 0 or args.jobs < 1:
-        parser.error("--variants must be >= 0 and --jobs >= 1")
+    if args.variants < 0 or args.jobs < 1 or not 1e-6 <= args.reference_substep_s <= 1e-3:
+        parser.error("--variants must be >= 0, --jobs >= 1, --reference-substep-s within [1e-6, 1e-3] s")
     from ..results_dir import latest_results_dir
     from .experiments import load_controller_setups
     from .robustness_report import text_summary
@@ -266,7 +276,8 @@ def main(argv=None) -> int:
     setups = [s for s in load_controller_setups() if s.label in args.controllers]
     start = time.perf_counter()
     rows = run_campaign(setups, args.variants, args.seed, args.jobs, reference=not args.no_reference_model,
-                        planner=not args.no_planner, progress=lambda s: print(s, flush=True))
+                        planner=not args.no_planner, reference_substep_s=args.reference_substep_s,
+                        progress=lambda s: print(s, flush=True))
     summary = write_outputs(rows, out)
     print(text_summary(summary))
     print(f"robustness: {time.perf_counter() - start:.0f} s -> {out}/robustness.csv, robustness_planner.csv, "

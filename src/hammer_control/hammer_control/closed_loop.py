@@ -1,4 +1,4 @@
-"""Plant + controller in a plain Python loop at the sample rate (no ROS).
+"""Plant + controller in a plain Python loop at the sample rate (no ROS; on the harness, harness.py).
 
     python -m hammer_control.closed_loop            # the table of indices, all 9 runs
     python -m hammer_control.closed_loop --json results/control_closed_loop.json
@@ -25,7 +25,7 @@ import math
 import sys
 from dataclasses import replace
 
-from .controllers import MODES, CascadeController, ControllerConfig
+from .controllers import MODES, ControllerConfig
 
 REFERENCES = ("step", "constant", "fast")
 STEP_TARGET_M = 0.3

@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 
 EXPERIMENT_NAMES = ("constant", "fast")
+SETTLED_AFTER_S = 1.0
 DEFAULT_VARIANTS = 30
 
 
@@ -120,7 +121,10 @@ def run_tracking(task: tuple) -> dict:
     run = track(ControllerSetup(label, mode, parameters).config(), exp.reference(0.004),
                 plant_setup(variant, substep_s), sensor="driver")
     idx = tracking_indices(run.reference_m, run.truth_m, run.current_ma)
-    return {"controller": label, "experiment": experiment_name, **idx.as_row(), **variant}
+    # The start from rest against a reference already at speed, apart: Imax from t = 1 s on.
+    settled = tracking_indices(run.reference_m, run.truth_m, run.current_ma, mask=run.time_s >= SETTLED_AFTER_S)
+    return {"controller": label, "experiment": experiment_name, **idx.as_row(),
+            "imax_after_1s_mm": settled.imax_mm, **variant}
 
 
 PLANNER_LEVEL = 0.6
@@ -228,7 +232,8 @@ def write_csv(rows: list[dict], path: Path) -> None:
 def read_csv(path: Path) -> list[dict]:
     with path.open(newline="") as f:
         rows = list(csv.DictReader(f))
-    numeric = {"imean_mm", "imax_mm", "isd_mm", "ico", "energy_mae_pct", "requested_j", *VARIANT_COLUMNS}
+    numeric = {"imean_mm", "imax_mm", "isd_mm", "ico", "imax_after_1s_mm", "energy_mae_pct", "requested_j",
+               *VARIANT_COLUMNS}
     return [{k: (float(v) if k in numeric else v) for k, v in row.items()} for row in rows]
 
 

@@ -32,6 +32,8 @@ def summarise(tracking: list[dict], planner: list[dict]) -> dict:
             reduced = [r for r in rows if r["variant"] != "reference"]
             nominal = next(r for r in reduced if r["variant"] == "0")
             entry = {"variants": len(reduced), "nominal": {k: nominal[k] for k in INDICES}}
+            if "imax_after_1s_mm" in nominal:
+                entry["nominal"]["imax_after_1s_mm"] = nominal["imax_after_1s_mm"]
             for k in INDICES:
                 entry[k] = _stats([r[k] for r in reduced])
             entry["worst_over_nominal_imax"] = entry["imax_mm"]["worst"] / nominal["imax_mm"]
@@ -89,16 +91,17 @@ def markdown_section(summary: dict) -> list[str]:
         win = summary["winners"][exp]
         n = next(iter(table.values()))["variants"]
         lines += [f"### {exp} forging, {n} plant variants (nominal + {n - 1} drawn)", "",
-                  "| controller | nominal Imax | mean Imax | p90 Imax | worst Imax | worst / nominal "
-                  "| nominal Isd | mean Isd | p90 Isd | worst Isd | reference model Imax / Isd |",
-                  "|---|---|---|---|---|---|---|---|---|---|---|"]
+                  "| controller | nominal Imax | nominal Imax from 1 s | mean Imax | p90 Imax | worst Imax "
+                  "| worst / nominal | nominal Isd | mean Isd | p90 Isd | worst Isd | reference model Imax / Isd |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for c, e in table.items():
             def cell(k, stat):
                 v = e["nominal"][k] if stat == "nominal" else e[k][stat]
                 text = f"{v:.2f}"
                 return f"**{text}**" if win[f"{k}.{stat}"] == c else text
             ref = e.get("reference_model")
-            lines.append(f"| {c} | {cell('imax_mm', 'nominal')} | {cell('imax_mm', 'mean')} | "
+            settled = e["nominal"].get("imax_after_1s_mm", float("nan"))
+            lines.append(f"| {c} | {cell('imax_mm', 'nominal')} | {settled:.2f} | {cell('imax_mm', 'mean')} | "
                          f"{cell('imax_mm', 'p90')} | {cell('imax_mm', 'worst')} | "
                          f"{e['worst_over_nominal_imax']:.2f} | {cell('isd_mm', 'nominal')} | "
                          f"{cell('isd_mm', 'mean')} | {cell('isd_mm', 'p90')} | {cell('isd_mm', 'worst')} | "

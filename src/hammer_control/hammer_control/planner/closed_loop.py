@@ -11,7 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from hammer_control.controllers import ControllerConfig
-from hammer_control.harness import SAMPLE_PERIOD_S, Harness, PlantSetup
+from hammer_control.harness import Harness, PlantSetup
 from hammer_control.reference import ReferenceGenerator, TrajectoryPoint
 from hammer_plant.params import PlantParams
 

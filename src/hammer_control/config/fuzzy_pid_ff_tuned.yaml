@@ -2,15 +2,15 @@
 controller: fuzzy_pid_ff_tuned
 mode: fuzzy_pid
 gains:
-  kp: 222.84105998927618
-  ki: 1872.5457481836597
-  kd: -1.146503470506743
-  quant_e_per_m: 79.51929569221494
-  quant_ec_s_per_m: 61.218054357932566
-  scale_kp: 9.659134446264357
-  scale_ki: 104.10492424166142
-  scale_kd: 0.48037010708506644
-  velocity_feedforward_scale: 1.0354890921743776
+  kp: 240.2634230889829
+  ki: 2633.614038667909
+  kd: 4.545558437938191
+  quant_e_per_m: 72.83837656831892
+  quant_ec_s_per_m: 12.553404304163184
+  scale_kp: 25.980038236905244
+  scale_ki: 453.51414750060826
+  scale_kd: 0.9130376516154306
+  velocity_feedforward_scale: 0.9324208519491923
 rules:
   optimiser: Nelder-Mead
   max_evaluations: 300
@@ -18,9 +18,13 @@ rules:
   - sine_40mm_0.4Hz
   - sine_100mm_0.6Hz
   - steps_30mm
+  training_plants:
+  - nominal
+  - sluggish
+  - lively
   seeds:
   - 1
   sensor: driver
-objective_mm: 4.11048202910089
-start_objective_mm: 37.658864036773714
+objective_mm: 4.372034242274357
+start_objective_mm: 38.24677825831516
 evaluations: 300

@@ -2,14 +2,14 @@
 controller: fuzzy_pid_tuned
 mode: fuzzy_pid
 gains:
-  kp: 403.329007694566
-  ki: 6768.535616019705
-  kd: 7.133516419850675
-  quant_e_per_m: 62.3167351964608
-  quant_ec_s_per_m: 25.810693298186905
-  scale_kp: 36.82628624573971
-  scale_ki: 1030.5899271946948
-  scale_kd: 2.2286825234359924
+  kp: 458.9865065095979
+  ki: 6435.140665018529
+  kd: 5.073967763510497
+  quant_e_per_m: 109.45538422440708
+  quant_ec_s_per_m: 25.863341142715228
+  scale_kp: 28.53952782713621
+  scale_ki: 983.7020951498232
+  scale_kd: 3.176390948686919
 rules:
   optimiser: Nelder-Mead
   max_evaluations: 300
@@ -17,9 +17,13 @@ rules:
   - sine_40mm_0.4Hz
   - sine_100mm_0.6Hz
   - steps_30mm
+  training_plants:
+  - nominal
+  - sluggish
+  - lively
   seeds:
   - 1
   sensor: driver
-objective_mm: 5.2796084042265425
-start_objective_mm: 37.658864036773714
+objective_mm: 5.843859608696336
+start_objective_mm: 38.24677825831516
 evaluations: 300

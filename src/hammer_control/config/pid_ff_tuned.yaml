@@ -2,10 +2,10 @@
 controller: pid_ff_tuned
 mode: pid
 gains:
-  kp: 337.69790373370773
-  ki: 539.8252348187175
-  kd: 4.754224648253751
-  velocity_feedforward_scale: 0.9918227948568811
+  kp: 349.39040941501753
+  ki: 209.9539752170807
+  kd: 1.9598550908411347
+  velocity_feedforward_scale: 0.9510515456918132
 rules:
   optimiser: Nelder-Mead
   max_evaluations: 300
@@ -13,9 +13,13 @@ rules:
   - sine_40mm_0.4Hz
   - sine_100mm_0.6Hz
   - steps_30mm
+  training_plants:
+  - nominal
+  - sluggish
+  - lively
   seeds:
   - 1
   sensor: driver
-objective_mm: 3.84890042169801
-start_objective_mm: 40.47812870842496
+objective_mm: 4.47464277007899
+start_objective_mm: 39.082915411011605
 evaluations: 300

@@ -2,9 +2,9 @@
 controller: pid_tuned
 mode: pid
 gains:
-  kp: 382.21908457862105
-  ki: 7624.217084814041
-  kd: 4.267934962335922
+  kp: 449.7805480249141
+  ki: 4639.837383296919
+  kd: 3.8025849215825342
 rules:
   optimiser: Nelder-Mead
   max_evaluations: 300
@@ -12,9 +12,13 @@ rules:
   - sine_40mm_0.4Hz
   - sine_100mm_0.6Hz
   - steps_30mm
+  training_plants:
+  - nominal
+  - sluggish
+  - lively
   seeds:
   - 1
   sensor: driver
-objective_mm: 5.359069585118751
-start_objective_mm: 40.47812870842496
+objective_mm: 5.989894941342572
+start_objective_mm: 39.082915411011605
 evaluations: 300

@@ -7,9 +7,10 @@ The rules (``TUNING_RULES``, the same object for every controller):
   factors, initial simplex = the start plus one step per parameter (``PARAMETERS``), at most
   ``max_evaluations`` closed-loop runs of the training set (the budget);
 - training set: references that are not the paper's three (``TRAINING_SET``: two sines of
-  other amplitudes and frequencies and a step train), each run once per noise seed of
-  ``seeds`` in the simulation harness (reduced plant at nominal, sensor driver core,
-  250 Hz);
+  other amplitudes and frequencies and a step train), each run on every plant of
+  ``TRAINING_PLANTS`` (the nominal one and two fixed corners of the robustness campaign's
+  ranges, not its drawn variants) once per noise seed of ``seeds`` in the simulation harness
+  (reduced plant, sensor driver core, 250 Hz);
 - objective: the mean over the training runs of RMS + max |error| (mm) of the true ram
   position (after the first ``STEP_SETTLE_S`` of each step of the step train: the jump
   itself is a commanded stroke);
@@ -95,15 +96,48 @@ TRAINING_SET = (
 
 
 @dataclass(frozen=True)
+class TrainingPlant:
+    name: str
+    changes: tuple[tuple[str, float], ...] = ()   # robustness.RANGES names -> values
+
+
+# The nominal plant and two corners of the campaign's ranges (robustness.RANGES), fixed here,
+# not drawn: a sluggish one (low supply, sticky, heavy, slow slave spool, null shift one way)
+# and a lively one (high supply, slippery, light, fast slave spool, null shift the other way).
+TRAINING_PLANTS = (
+    TrainingPlant("nominal"),
+    TrainingPlant("sluggish", (("supply_pressure", 0.88), ("coulomb_friction", 1.8), ("viscous_friction", 1.8),
+                               ("ram_mass", 1.2), ("valve_null_offset_ma", 0.4), ("window_gradient", 0.85),
+                               ("notch_gradient", 0.85), ("slave_time_constant", 1.8), ("noise_scale", 2.0),
+                               ("bulk_modulus", 0.7))),
+    TrainingPlant("lively", (("supply_pressure", 1.04), ("coulomb_friction", 0.6), ("viscous_friction", 0.6),
+                             ("ram_mass", 0.97), ("valve_null_offset_ma", -0.4), ("window_gradient", 1.15),
+                             ("notch_gradient", 1.15), ("slave_time_constant", 0.6), ("noise_scale", 2.0),
+                             ("bulk_modulus", 1.05))),
+)
+
+
+@dataclass(frozen=True)
 class TuningRules:
     optimiser: str
     max_evaluations: int
     training_set: tuple[TrainingReference, ...]
+    plants: tuple[TrainingPlant, ...]
     seeds: tuple[int, ...]
     sensor: str
 
 
-TUNING_RULES = TuningRules("Nelder-Mead", 300, TRAINING_SET, seeds=(1,), sensor="driver")
+TUNING_RULES = TuningRules("Nelder-Mead", 300, TRAINING_SET, TRAINING_PLANTS, seeds=(1,), sensor="driver")
+
+
+def training_plant_setup(plant: TrainingPlant, seed: int):
+    """The harness's plant set-up of a training plant with a noise seed."""
+    from dataclasses import replace as _replace
+
+    from .robustness import draw_variants, plant_setup
+
+    variant = dict(draw_variants(0, 0)[0], **dict(plant.changes))
+    return _replace(plant_setup(variant), seed=seed)
 
 
 def training_profile(ref: TrainingReference, period_s: float = 0.004):
@@ -133,7 +167,7 @@ def controller_config(label: str, values: dict):
 
 def objective_mm(label: str, values: dict, rules: TuningRules = TUNING_RULES) -> float:
     """The tuning objective of ``values`` (mean RMS + max error over the training runs, mm)."""
-    from ..harness import PlantSetup, track
+    from ..harness import track
 
     for name, value in values.items():
         p = PARAMETERS[name]
@@ -143,12 +177,14 @@ def objective_mm(label: str, values: dict, rules: TuningRules = TUNING_RULES) ->
     scores = []
     for ref in rules.training_set:
         times, positions, velocities, scored = training_profile(ref)
-        for seed in rules.seeds:
-            run = track(cfg, (times, positions, velocities), PlantSetup(seed=seed), sensor=rules.sensor)
-            error_mm = 1e3 * (run.reference_m - run.truth_m)[scored]
-            if not np.all(np.isfinite(error_mm)):
-                return OUT_OF_BOUNDS
-            scores.append(float(np.sqrt(np.mean(error_mm ** 2)) + np.max(np.abs(error_mm))))
+        for plant in rules.plants:
+            for seed in rules.seeds:
+                run = track(cfg, (times, positions, velocities), training_plant_setup(plant, seed),
+                            sensor=rules.sensor)
+                error_mm = 1e3 * (run.reference_m - run.truth_m)[scored]
+                if not np.all(np.isfinite(error_mm)):
+                    return OUT_OF_BOUNDS
+                scores.append(float(np.sqrt(np.mean(error_mm ** 2)) + np.max(np.abs(error_mm))))
     return float(np.mean(scores))
 
 
@@ -187,7 +223,8 @@ def tune(label: str, rules: TuningRules = TUNING_RULES, progress=print) -> dict:
 def rules_record(rules: TuningRules = TUNING_RULES) -> dict:
     """The rules as written into each tuned file (and compared on loading)."""
     return {"optimiser": rules.optimiser, "max_evaluations": rules.max_evaluations,
-            "training_set": [r.name for r in rules.training_set], "seeds": list(rules.seeds),
+            "training_set": [r.name for r in rules.training_set],
+            "training_plants": [p.name for p in rules.plants], "seeds": list(rules.seeds),
             "sensor": rules.sensor}
 
 
@@ -259,8 +296,9 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     for label in args.controllers:
         start = time.perf_counter()
-        print(f"tuning {label} ({TUNING_RULES.optimiser}, at most {TUNING_RULES.max_evaluations} runs of "
-              f"{len(TUNING_RULES.training_set)} training references x {len(TUNING_RULES.seeds)} seeds)",
+        r = TUNING_RULES
+        print(f"tuning {label} ({r.optimiser}, at most {r.max_evaluations} runs of {len(r.training_set)} "
+              f"training references x {len(r.plants)} plants x {len(r.seeds)} seeds)",
               flush=True)
         result = tune(label, progress=lambda s: print(s, flush=True))
         out = args.out_dir / f"{label}.yaml"

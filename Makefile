@@ -80,7 +80,8 @@ results-doc: setup
 	PYTHONPATH=$(SRC_PATH) $(VPY) -m hammer_control.cell.results_doc results/latest --doc docs/RESULTS.md
 
 # config/{pid,pid_ff,fuzzy_pid,fuzzy_pid_ff}_tuned.yaml of hammer_control, all four under the
-# same rules (hammer_control.cell.tuning: optimiser, budget, training set, seeds); ~6 min.
+# same rules (hammer_control.cell.tuning: optimiser, budget, training set and plants, seeds);
+# several minutes per controller.
 TUNED := pid_tuned pid_ff_tuned fuzzy_pid_tuned fuzzy_pid_ff_tuned
 tune: setup
 	PYTHONPATH=$(SRC_PATH) $(VPY) -m hammer_control.cell.tuning $(TUNED)

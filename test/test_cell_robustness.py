@@ -91,6 +91,8 @@ def test_tuned_files_are_refused_with_reasons(tmp_path):
         "other_parameters": (dict(good, gains={"kp": 1.0, "ki": 1.0, "kd": 1.0}), "expected exactly"),
         "out_of_bounds": (dict(good, gains=dict(good["gains"], velocity_feedforward_scale=3.0)), "outside"),
         "not_a_number": (dict(good, gains=dict(good["gains"], kp="fast")), "number"),
+        "huge_integer": ("gains: {kp: 1" + "0" * 400 + ", ki: 1.0, kd: 0.0, velocity_feedforward_scale: 1.0}\n",
+                         "too large"),
         "other_rules": (dict(good, rules=dict(good["rules"], max_evaluations=10_000)), "other rules"),
     }
     for name, (content, fragment) in cases.items():

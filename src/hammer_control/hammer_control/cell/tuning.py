@@ -270,6 +270,10 @@ def load_tuned(label: str, path: Path | None = None) -> dict:
         value = raw[name]
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ContractError(f"{what}.gains.{name}", value, "expected a number")
+        try:
+            value = float(value)
+        except OverflowError:
+            raise ContractError(f"{what}.gains.{name}", value, "too large") from None
         p = PARAMETERS[name]
         if not math.isfinite(value) or not p.low <= value <= p.high:
             raise ContractError(f"{what}.gains.{name}", value, f"outside [{p.low}, {p.high}]")

@@ -105,10 +105,14 @@ def pump_flow_m3ps(accumulator_pressure_pa: float, setpoint_pa: float, params: P
     return acc.pump_max_flow_m3ps * min(fraction, 1.0)
 
 
-def workpiece_yield_force_n(workpiece_height_m: float, initial_height_m: float, params: PlantParams) -> float:
-    """Flow stress times contact area; the area grows as 1/height (volume constancy)."""
+def workpiece_yield_force_n(workpiece_height_m: float, initial_height_m: float, params: PlantParams,
+                            initial_contact_area_m2: float | None = None) -> float:
+    """Flow stress times contact area; the area grows as 1/height (volume constancy).
+    ``initial_contact_area_m2``: the bite's area at ``initial_height_m`` (a bar under the
+    die, hammer_plant.forging); None: the billet's, ``workpiece.initial_contact_area_m2``."""
     wp = params.workpiece
-    return wp.flow_stress_pa * wp.initial_contact_area_m2 * initial_height_m / max(
+    area = wp.initial_contact_area_m2 if initial_contact_area_m2 is None else initial_contact_area_m2
+    return wp.flow_stress_pa * area * initial_height_m / max(
         workpiece_height_m, wp.minimum_height_m)
 
 

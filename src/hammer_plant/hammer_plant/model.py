@@ -162,6 +162,7 @@ class HammerPlant:
                        p.fluid.cavitation_pressure_pa)
         self._hw = workpiece_height_m
         self._hw0 = workpiece_height_m
+        self._area0: float | None = None  # None: the billet's contact area (params)
         self._contact_force = 0.0
         self._in_contact = False
         self._blow_count = 0
@@ -178,6 +179,29 @@ class HammerPlant:
         self._truth_cache = None
         self._time_in_step = 0.0
         self.transducers.reset(ram_height_m, servo_position_m)
+
+    def set_workpiece(self, height_m: float, contact_area_m2: float) -> None:
+        """What lies under the die now (a bar moved between blows: hammer_plant.forging):
+        its free height and its contact area at that height.  Refused (ValueError) while
+        the ram is on the workpiece or below the new top; 0 m = nothing under the die."""
+        height_m = _check_finite("height_m", height_m)
+        contact_area_m2 = _check_finite("contact_area_m2", contact_area_m2)
+        if self._in_contact:
+            raise ValueError("the workpiece cannot change while the ram is on it")
+        if height_m != 0.0:
+            if not self.params.workpiece.minimum_height_m <= height_m <= self._h:
+                raise ValueError(f"height_m must be 0 (none) or within [{self.params.workpiece.minimum_height_m}, "
+                                 f"ram height {self._h:.4f}] m, got {height_m}")
+            if contact_area_m2 <= 0.0:
+                raise ValueError(f"contact_area_m2 must be > 0, got {contact_area_m2}")
+        if height_m == self._hw and contact_area_m2 == self._area0:
+            return
+        self._hw = height_m
+        self._hw0 = height_m
+        self._area0 = contact_area_m2 if height_m > 0.0 else None
+        self._blow_start_hw = height_m
+        self._rearm_height = height_m + self.params.workpiece.blow_rearm_height_m
+        self._truth_cache = None
 
     def set_valve_null_offset_ma(self, offset_ma: float) -> None:
         """Fault: a servo-valve null shift, added to every commanded current."""
@@ -421,7 +445,7 @@ class HammerPlant:
                 frac = (h - hw) / (h - hn) if h > hn else 0.0
                 v_impact = v + frac * (vn - v)
             k = wp.contact_stiffness_n_per_m
-            f_yield = hy.workpiece_yield_force_n(hw, self._hw0, p)
+            f_yield = hy.workpiece_yield_force_n(hw, self._hw0, p, self._area0)
             damping = 2.0 * wp.contact_damping_ratio * math.sqrt(k * m)
             ve, p1e, fre = solve(k * (hw - h - 0.5 * v * dt), 0.5 * k * dt + damping)
             he = h + 0.5 * (v + ve) * dt

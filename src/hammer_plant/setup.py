@@ -18,7 +18,8 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'plant_sim = hammer_plant.plant_node:main'
+            'plant_sim = hammer_plant.plant_node:main',
+            'manipulator_sim = hammer_plant.manipulator_node:main',
         ],
     },
 )

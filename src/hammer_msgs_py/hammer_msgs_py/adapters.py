@@ -13,12 +13,13 @@ from dataclasses import dataclass
 from typing import ClassVar
 
 from sensor_msgs.msg import JointState, Joy
-from std_msgs.msg import Float64, Float64MultiArray
+from std_msgs.msg import Float64, Float64MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from . import labelled, wire
 from .errors import ContractError
-from .names import (CONTROLLER_MODES, JOINT_RAM, JOINT_SERVO, RAM_HEIGHT_MAX_M,
+from .names import (CONTROLLER_MODES, JOINT_LIFT, JOINT_RAM, JOINT_ROTATION, JOINT_SERVO, JOINT_TRAVEL,
+                    MANIPULATOR_MOVE_JOINTS, MANIPULATOR_STATE_JOINTS, RAM_HEIGHT_MAX_M,
                     RAM_HEIGHT_MIN_M, REFERENCE_JOINTS, SERVO_STROKE_M,
                     VALVE_CURRENT_MAX_MA, VALVE_CURRENT_MIN_MA, ReferenceWindow)
 from .timeconv import s_to_duration, s_to_sec_nanosec, s_to_stamp, stamp_to_s
@@ -253,6 +254,266 @@ class PlantPressures(_Labelled):
         if count != int(count):
             raise ContractError("PlantPressures.blow_count", count, "must be a whole number")
         return cls(*head, int(count), v, e)
+
+
+INTERLOCK_PHASES = ("clear", "striking", "on_workpiece", "returning")
+MANIPULATOR_TRAVEL_RANGE_M = (-10.0, 10.0)
+MANIPULATOR_ROTATION_RANGE_RAD = (-100.0, 100.0)
+MANIPULATOR_SPEED_LIMIT = 20.0  # m/s or rad/s: beyond it a value is a fault
+MANIPULATOR_LIFT_RANGE_M = (-1.0, 1.0)
+MAX_MOVE_POINTS = 1000
+
+
+def _flag(field: str, value: float) -> bool:
+    if value not in (0.0, 1.0):
+        raise ContractError(field, value, "must be 0 or 1")
+    return bool(value)
+
+
+@_labelled
+@dataclass(frozen=True)
+class InterlockStatus(_Labelled):
+    """The hammer side of the interlock on ``/hammer/interlock`` (the planner): the cycle
+    phase (0 clear, 1 striking, 2 on the workpiece, 3 returning), whether the workpiece may
+    move now, while it may the time until the next strike is due (-1: none planned), the
+    strikes held back so far, and whether the planner holds a fresh permit."""
+
+    sample_time_s: float
+    phase: int
+    may_move: bool
+    time_to_next_strike_s: float
+    strikes_held: int
+    permit: bool
+
+    LIMITS: ClassVar = {
+        "sample_time_s": (0.0, INF),
+        "phase": (0, len(INTERLOCK_PHASES) - 1),
+        "may_move": (0, 1),
+        "time_to_next_strike_s": (-1.0, 3600.0),
+        "strikes_held": (0, 2.0 ** 31),
+        "permit": (0, 1),
+    }
+
+    @property
+    def phase_name(self) -> str:
+        return INTERLOCK_PHASES[self.phase]
+
+    def values(self) -> list[float]:
+        return [float(self.sample_time_s), float(self.phase), float(self.may_move),
+                float(self.time_to_next_strike_s), float(self.strikes_held), float(self.permit)]
+
+    @classmethod
+    def _from_values(cls, values):
+        t, phase, may, due, held, permit = values
+        for name, v in (("phase", phase), ("strikes_held", held)):
+            if v != int(v):
+                raise ContractError(f"InterlockStatus.{name}", v, "must be a whole number")
+        return cls(t, int(phase), _flag("InterlockStatus.may_move", may), due, int(held),
+                   _flag("InterlockStatus.permit", permit))
+
+
+@_labelled
+@dataclass(frozen=True)
+class ManipulatorReady(_Labelled):
+    """The manipulator side on ``/hammer/manipulator/ready``: in position (its last move's
+    end reached) and still, stamped with its clock (``stamp_s``)."""
+
+    stamp_s: float
+    in_position: bool
+    still: bool
+
+    LIMITS: ClassVar = {"stamp_s": (0.0, INF), "in_position": (0, 1), "still": (0, 1)}
+
+    @property
+    def ready(self) -> bool:
+        return self.in_position and self.still
+
+    def values(self) -> list[float]:
+        return [float(self.stamp_s), float(self.in_position), float(self.still)]
+
+    @classmethod
+    def _from_values(cls, values):
+        t, pos, still = values
+        return cls(t, _flag("ManipulatorReady.in_position", pos), _flag("ManipulatorReady.still", still))
+
+
+@dataclass(frozen=True)
+class ManipulatorState:
+    """The manipulator's joints on ``/hammer/manipulator/state``: ``travel`` (m), ``rotation``
+    (rad), ``lift`` (m, the compliant vertical drop), positions and velocities, stamped."""
+
+    stamp_s: float
+    travel_m: float
+    rotation_rad: float
+    lift_m: float
+    travel_speed_mps: float
+    rotation_speed_radps: float
+    lift_speed_mps: float = 0.0
+
+    def validate(self) -> None:
+        _in_range("ManipulatorState.header.stamp", self.stamp_s, 0.0, INF)
+        _in_range("ManipulatorState.travel.position", self.travel_m, *MANIPULATOR_TRAVEL_RANGE_M)
+        _in_range("ManipulatorState.rotation.position", self.rotation_rad, *MANIPULATOR_ROTATION_RANGE_RAD)
+        _in_range("ManipulatorState.lift.position", self.lift_m, *MANIPULATOR_LIFT_RANGE_M)
+        for name, v in (("travel", self.travel_speed_mps), ("rotation", self.rotation_speed_radps),
+                        ("lift", self.lift_speed_mps)):
+            _in_range(f"ManipulatorState.{name}.velocity", v, -MANIPULATOR_SPEED_LIMIT, MANIPULATOR_SPEED_LIMIT)
+
+    def to_msg(self) -> JointState:
+        self.validate()
+        msg = JointState()
+        msg.name = list(MANIPULATOR_STATE_JOINTS)
+        s_to_stamp(self.stamp_s, msg.header.stamp)
+        msg.position = [self.travel_m, self.rotation_rad, self.lift_m]
+        msg.velocity = [self.travel_speed_mps, self.rotation_speed_radps, self.lift_speed_mps]
+        return msg
+
+    @classmethod
+    def from_bytes(cls, raw: bytes) -> "ManipulatorState":
+        return cls.from_msg(wire.deserialize(raw, JointState, "ManipulatorState"))
+
+    @classmethod
+    def from_msg(cls, msg: JointState) -> "ManipulatorState":
+        names = list(msg.name)
+        if len(names) != 3 or set(names) != set(MANIPULATOR_STATE_JOINTS):
+            raise ContractError("ManipulatorState.name", names, f"expected joints {list(MANIPULATOR_STATE_JOINTS)}")
+        if len(msg.position) != 3:
+            raise ContractError("ManipulatorState.position", len(msg.position), "expected 3 values")
+        if len(msg.velocity) != 3:
+            raise ContractError("ManipulatorState.velocity", len(msg.velocity), "expected 3 values")
+        i = {n: names.index(n) for n in MANIPULATOR_STATE_JOINTS}
+        p, v = msg.position, msg.velocity
+        state = cls(stamp_to_s(msg.header.stamp), float(p[i[JOINT_TRAVEL]]), float(p[i[JOINT_ROTATION]]),
+                    float(p[i[JOINT_LIFT]]), float(v[i[JOINT_TRAVEL]]), float(v[i[JOINT_ROTATION]]),
+                    float(v[i[JOINT_LIFT]]))
+        state.validate()
+        return state
+
+
+@dataclass(frozen=True)
+class ManipulatorMove:
+    """A move on ``/hammer/manipulator/command`` (JointTrajectory, joints ``travel`` and
+    ``rotation`` in any order): points ``(time_from_start_s, travel_m, rotation_rad)``, each
+    reached at rest; strictly increasing times after 0; no points = stop where it is.  The
+    manipulator checks its own limits (speed, acceleration, stroke) on top."""
+
+    points: tuple[tuple[float, float, float], ...]
+
+    def validate(self) -> None:
+        if len(self.points) > MAX_MOVE_POINTS:
+            raise ContractError("ManipulatorMove.points", len(self.points), f"more than {MAX_MOVE_POINTS} points")
+        previous = 0.0
+        for i, (t, x, r) in enumerate(self.points):
+            t = _finite(f"ManipulatorMove.points[{i}].time_from_start", t)
+            if t <= previous:
+                raise ContractError(f"ManipulatorMove.points[{i}].time_from_start", t,
+                                    f"not after the previous point ({previous} s)")
+            previous = t
+            _in_range(f"ManipulatorMove.points[{i}].positions[travel]", x, *MANIPULATOR_TRAVEL_RANGE_M)
+            _in_range(f"ManipulatorMove.points[{i}].positions[rotation]", r, *MANIPULATOR_ROTATION_RANGE_RAD)
+
+    def to_msg(self) -> JointTrajectory:
+        self.validate()
+        msg = JointTrajectory()
+        msg.joint_names = list(MANIPULATOR_MOVE_JOINTS)
+        msg.points = [JointTrajectoryPoint(positions=[float(x), float(r)], time_from_start=s_to_duration(t))
+                      for t, x, r in self.points]
+        return msg
+
+    @classmethod
+    def from_bytes(cls, raw: bytes) -> "ManipulatorMove":
+        return cls.from_msg(wire.deserialize(raw, JointTrajectory, "ManipulatorMove"))
+
+    @classmethod
+    def from_msg(cls, msg: JointTrajectory) -> "ManipulatorMove":
+        names = list(msg.joint_names)
+        if len(names) != 2 or set(names) != set(MANIPULATOR_MOVE_JOINTS):
+            raise ContractError("ManipulatorMove.joint_names", names, f"expected {list(MANIPULATOR_MOVE_JOINTS)}")
+        it, ir = names.index(JOINT_TRAVEL), names.index(JOINT_ROTATION)
+        points = []
+        for k, point in enumerate(msg.points):
+            if len(point.positions) != 2:
+                raise ContractError(f"ManipulatorMove.points[{k}].positions", len(point.positions),
+                                    "expected 2 values")
+            if len(point.velocities) not in (0, 2) or len(point.accelerations) not in (0, 2):
+                raise ContractError(f"ManipulatorMove.points[{k}].velocities", len(point.velocities),
+                                    "expected none (each point is reached at rest) or 2 values")
+            points.append((stamp_to_s(point.time_from_start), float(point.positions[it]),
+                           float(point.positions[ir])))
+        move = cls(tuple(points))
+        move.validate()
+        return move
+
+
+BAR_FIELDS = ("centre_m", "length_m", "a_m", "b_m")
+BAR_HEADER = ("sample_time_s", "upsets", "moves_under_die", "axis_drop_m")
+MAX_BAR_SECTIONS = 100_000
+
+
+@dataclass(frozen=True)
+class BarProfile:
+    """The simulated bar on ``/hammer/plant/bar`` (evaluation only): a 2-D Float64MultiArray,
+    ``layout.dim`` = (sections, the four fields ``centre_m, length_m, a_m, b_m``); the
+    ``data_offset`` elements in front carry ``sample_time_s, upsets, moves_under_die,
+    axis_drop_m``.  ``a`` is the side vertical at rotation 0."""
+
+    sample_time_s: float
+    upsets: int
+    moves_under_die: int
+    axis_drop_m: float
+    centre_m: tuple[float, ...]
+    length_m: tuple[float, ...]
+    a_m: tuple[float, ...]
+    b_m: tuple[float, ...]
+
+    def validate(self) -> None:
+        _in_range("BarProfile.sample_time_s", self.sample_time_s, 0.0, INF)
+        n = len(self.centre_m)
+        if not 0 < n <= MAX_BAR_SECTIONS:
+            raise ContractError("BarProfile.sections", n, f"expected 1..{MAX_BAR_SECTIONS}")
+        for name in BAR_FIELDS:
+            values = getattr(self, name)
+            if len(values) != n:
+                raise ContractError(f"BarProfile.{name}", len(values), f"expected {n} values")
+            for i, v in enumerate(values):
+                _in_range(f"BarProfile.{name}[{i}]", v, 0.0 if name == "centre_m" else 1e-9, 100.0)
+
+    def to_msg(self) -> Float64MultiArray:
+        self.validate()
+        n = len(self.centre_m)
+        msg = Float64MultiArray()
+        msg.layout.dim = [MultiArrayDimension(label="sections", size=n, stride=4 * n),
+                          MultiArrayDimension(label=",".join(BAR_FIELDS), size=4, stride=4)]
+        msg.layout.data_offset = len(BAR_HEADER)
+        data = [float(self.sample_time_s), float(self.upsets), float(self.moves_under_die), float(self.axis_drop_m)]
+        for row in zip(self.centre_m, self.length_m, self.a_m, self.b_m):
+            data.extend(float(v) for v in row)
+        msg.data = data
+        return msg
+
+    @classmethod
+    def from_msg(cls, msg: Float64MultiArray) -> "BarProfile":
+        dims = msg.layout.dim
+        if len(dims) != 2 or dims[1].label != ",".join(BAR_FIELDS) or dims[1].size != 4:
+            raise ContractError("BarProfile.layout.dim", [d.label for d in dims],
+                                f"expected (sections, {','.join(BAR_FIELDS)})")
+        n = dims[0].size
+        if msg.layout.data_offset != len(BAR_HEADER) or len(msg.data) != len(BAR_HEADER) + 4 * n:
+            raise ContractError("BarProfile.data", len(msg.data),
+                                f"expected {len(BAR_HEADER)} + 4 x {n} values")
+        data = list(msg.data)
+        head, rows = data[:4], data[4:]
+        for name, v in zip(("upsets", "moves_under_die"), head[1:3]):
+            if not math.isfinite(v) or v != int(v) or v < 0:
+                raise ContractError(f"BarProfile.{name}", v, "must be a whole number >= 0")
+        profile = cls(head[0], int(head[1]), int(head[2]), _finite("BarProfile.axis_drop_m", head[3]),
+                      tuple(rows[0::4]), tuple(rows[1::4]), tuple(rows[2::4]), tuple(rows[3::4]))
+        profile.validate()
+        return profile
+
+    @classmethod
+    def from_bytes(cls, raw: bytes) -> "BarProfile":
+        return cls.from_msg(wire.deserialize(raw, Float64MultiArray, "BarProfile"))
 
 
 @dataclass(frozen=True)

@@ -7,8 +7,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from .adapters import (AdcFrame, BlowReport, ControllerStatus, HammerState, JoyInput,
-                       PlantPressures, ReferenceTrajectory, ValveCommand)
+from .adapters import (AdcFrame, BarProfile, BlowReport, ControllerStatus, HammerState,
+                       InterlockStatus, JoyInput, ManipulatorMove, ManipulatorReady,
+                       ManipulatorState, PlantPressures, ReferenceTrajectory, ValveCommand)
 from .names import Services, Topics
 
 
@@ -56,6 +57,25 @@ TOPICS: tuple[TopicSpec, ...] = (
               "per label (see below)", "plant_sim", "evaluation only", PlantPressures),
     TopicSpec(Topics.BLOW_REQUEST, "std_msgs/msg/Empty", "event",
               "none (one message = one blow requested)", "handle_teleop", "planner"),
+    TopicSpec(Topics.INTERLOCK, "std_msgs/msg/Float64MultiArray", "event",
+              "per label (see below); the hammer side of the interlock", "planner",
+              "manipulator_sim (or a real manipulator), recorder, HMI", InterlockStatus),
+    TopicSpec(Topics.STRIKES_HELD, "std_msgs/msg/String", "event",
+              "one message per strike held back: its reason", "planner", "recorder, HMI"),
+    TopicSpec(Topics.MANIPULATOR_STATE, "sensor_msgs/msg/JointState", "sample",
+              "travel m, rotation rad, lift m; velocities m/s, rad/s; stamp = its clock",
+              "manipulator_sim (or a real manipulator)", "planner, plant_sim (simulation), recorder",
+              ManipulatorState),
+    TopicSpec(Topics.MANIPULATOR_READY, "std_msgs/msg/Float64MultiArray", "sample",
+              "per label (see below); the manipulator side of the interlock",
+              "manipulator_sim (or a real manipulator)", "planner, recorder", ManipulatorReady),
+    TopicSpec(Topics.MANIPULATOR_COMMAND, "trajectory_msgs/msg/JointTrajectory", "event",
+              "travel m, rotation rad, time_from_start s; each point reached at rest",
+              "planner (draw_out), or any one node", "manipulator_sim (or a real manipulator)",
+              ManipulatorMove),
+    TopicSpec(Topics.PLANT_BAR, "std_msgs/msg/Float64MultiArray", "reference",
+              "2-D: sections x (centre_m, length_m, a_m, b_m) after a header (see below)",
+              "plant_sim (with a bar)", "manipulator_sim (its compliance), evaluation only", BarProfile),
     TopicSpec(Topics.JOY, "sensor_msgs/msg/Joy", "joy", "axes [-1, 1], buttons 0/1",
               "a joystick or handle driver", "handle_teleop", JoyInput),
     TopicSpec(Topics.DIAGNOSTICS, "diagnostic_msgs/msg/DiagnosticArray", "diagnostics",
@@ -84,7 +104,7 @@ SERVICES: tuple[ServiceSpec, ...] = (
     ServiceSpec(Services.PLAYER_IS_PAUSED, "std_srvs/srv/Trigger", "player", "success = playback is paused"),
 )
 
-LABELLED_KINDS = (AdcFrame, ControllerStatus, BlowReport, PlantPressures)
+LABELLED_KINDS = (AdcFrame, ControllerStatus, BlowReport, PlantPressures, InterlockStatus, ManipulatorReady)
 
 
 def cell_topics() -> tuple[str, ...]:

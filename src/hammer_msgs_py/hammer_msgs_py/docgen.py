@@ -32,6 +32,48 @@ def load_parameter_modules() -> None:
             importlib.import_module(f"hammer_msgs_py.{info.name}")
 
 
+def interlock_section() -> str:
+    """The hammer-manipulator interlock: who says what, and the permit's rule."""
+    from .params_planner import PLANNER_PARAMS
+
+    timeout = next(p.default for p in PLANNER_PARAMS if p.name == "permit_timeout_s")
+    period = next(p.default for p in PLANNER_PARAMS if p.name == "interlock_period_s")
+    t = names.Topics
+    return f"""## Interlock (hammer and manipulator)
+
+The hammer side (`{t.INTERLOCK}`, the planner): the cycle phase (clear / striking / on the
+workpiece / returning), whether the workpiece may move now (only while clear), and while it
+may, the time until the next strike is due; sent on every phase change and every
+{period:g} s of sample clock. The manipulator side (`{t.MANIPULATOR_READY}`): in position and
+still, stamped with its clock. **Permit**: the planner commands a strike (sends a blow
+cycle's reference) only while the newest readiness says ready and is at most
+`permit_timeout_s` = {timeout:g} s older than the state sample the strike is commanded on
+(readiness stamped more than 0.25 s after it is from a disagreeing clock: no permit). A
+permit lost before the strike begins stops the cycle (safe return); a strike under way lands
+(a falling ram is not stopped) and the next one is held. Every strike held back is counted
+(`strikes_held` on `{t.INTERLOCK}` and /diagnostics) and its reason sent on
+`{t.STRIKES_HELD}`.
+
+```mermaid
+sequenceDiagram
+    participant P as planner (hammer side)
+    participant M as manipulator
+    participant C as controller / ram
+    P->>M: {t.INTERLOCK}: clear, may move, next strike in T s
+    P->>M: {t.MANIPULATOR_COMMAND}: feed to the next bite / turn 90 deg
+    M-->>P: {t.MANIPULATOR_STATE}: travel, rotation moving
+    M-->>P: {t.MANIPULATOR_READY}: in position, still (stamped)
+    Note over P: fresh permit? (age <= {timeout:g} s, ready)
+    P->>M: {t.INTERLOCK}: striking, may not move
+    P->>C: {t.REFERENCE}: blow cycle (lift, strike)
+    C-->>P: {t.STATE}: impact, on the workpiece, return
+    P->>M: {t.INTERLOCK}: on the workpiece, then returning
+    P->>M: {t.INTERLOCK}: clear, may move
+    Note over P,M: no fresh permit when a strike is due: held, reason on {t.STRIKES_HELD}
+```
+"""
+
+
 def _fmt(v) -> str:
     if v is None:
         return ""
@@ -69,7 +111,16 @@ def render() -> str:
                "stamp = sample time")
     out.append(f"- reference (`{names.Topics.REFERENCE}`): "
                f"{', '.join(f'`{j}`' for j in names.REFERENCE_JOINTS)}; strictly increasing "
-               "time_from_start; header stamp 0 = start on receipt; no points = hold\n")
+               "time_from_start; header stamp 0 = start on receipt; no points = hold")
+    out.append(f"- manipulator state (`{names.Topics.MANIPULATOR_STATE}`): "
+               f"{', '.join(f'`{j}`' for j in names.MANIPULATOR_STATE_JOINTS)} (m, rad, m), position "
+               "and velocity, stamp = the manipulator's clock")
+    out.append(f"- manipulator moves (`{names.Topics.MANIPULATOR_COMMAND}`): "
+               f"{', '.join(f'`{j}`' for j in names.MANIPULATOR_MOVE_JOINTS)} in any order; each point "
+               "reached at rest at its time_from_start (strictly increasing, after 0); no points = "
+               "stop where it is (refused while moving); the manipulator refuses a move beyond its "
+               "speed, acceleration or stroke, with the reason on /diagnostics\n")
+    out.append(interlock_section())
     out.append("## Parameters\n")
     if not NODE_PARAMETERS:
         out.append("(none registered)\n")

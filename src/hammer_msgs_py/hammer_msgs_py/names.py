@@ -13,6 +13,13 @@ JOINT_SERVO = "servo"  # servo cylinder = pilot spool displacement, m (strike si
 STATE_JOINTS = (JOINT_RAM, JOINT_SERVO)
 REFERENCE_JOINTS = (JOINT_RAM,)
 
+# Joints of the forging manipulator (state and moves).
+JOINT_TRAVEL = "travel"  # carriage: the die's centre from the bar's tongs' end, m (m/s)
+JOINT_ROTATION = "rotation"  # tongs about the bar's axis, rad (rad/s)
+JOINT_LIFT = "lift"  # vertical compliance: the tongs' drop below their rest height, m (state only)
+MANIPULATOR_MOVE_JOINTS = (JOINT_TRAVEL, JOINT_ROTATION)
+MANIPULATOR_STATE_JOINTS = (JOINT_TRAVEL, JOINT_ROTATION, JOINT_LIFT)
+
 # Servo-valve current: the paper's 0-40 mA span read as +-20 mA around null.
 VALVE_CURRENT_MIN_MA = -20.0
 VALVE_CURRENT_MAX_MA = 20.0
@@ -71,6 +78,12 @@ class Topics:
     PLANT_TRUTH = f"{NAMESPACE}/plant/truth"
     PLANT_PRESSURES = f"{NAMESPACE}/plant/pressures"
     BLOW_REQUEST = f"{NAMESPACE}/handle/blow_request"
+    INTERLOCK = f"{NAMESPACE}/interlock"
+    STRIKES_HELD = f"{NAMESPACE}/planner/strikes_held"
+    MANIPULATOR_STATE = f"{NAMESPACE}/manipulator/state"
+    MANIPULATOR_READY = f"{NAMESPACE}/manipulator/ready"
+    MANIPULATOR_COMMAND = f"{NAMESPACE}/manipulator/command"
+    PLANT_BAR = f"{NAMESPACE}/plant/bar"
     JOY = "/joy"
     DIAGNOSTICS = "/diagnostics"
     CLOCK = "/clock"
@@ -106,3 +119,4 @@ class Nodes:
     RECORDER = "recorder"
     PLAYER = "player"
     HMI = "hmi"
+    MANIPULATOR_SIM = "manipulator_sim"

@@ -13,7 +13,7 @@ from .clock_offset import clock_tolerance_spec
 from .names import Nodes, RAM_HEIGHT_MAX_M
 from .parameters import ParamSpec, register
 
-PLANNER_PROGRAMS = ("single", "continuous", "forge_to_pass", "pass_schedule")
+PLANNER_PROGRAMS = ("single", "continuous", "forge_to_pass", "pass_schedule", "draw_out")
 # A ceiling on the parameter, above any hammer of this class (production hammers of the
 # stroke class are rated 75-90/min); what the closed loop keeps at an energy is checked
 # against its cycle (docs/PLANNER.md).
@@ -73,4 +73,33 @@ PLANNER_PARAMS = register(Nodes.PLANNER, (
     clock_tolerance_spec("a controller status's stamp against the newest state's"),
     ParamSpec("diagnostics_period_s", 1.0, "period of the /diagnostics report", "s",
               min=0.05, max=60.0, read_only=True),
+    # draw_out: a bar with the manipulator (docs/PLANNER.md, "Drawing out").
+    ParamSpec("bar_height_m", 0.12, "draw out: the bar's start side vertical at rotation 0 (a)", "m",
+              min=0.01, max=1.0),
+    ParamSpec("bar_width_m", 0.12, "draw out: the bar's other start side (b)", "m", min=0.01, max=1.0),
+    ParamSpec("bar_length_m", 0.30, "draw out: the bar's start length", "m", min=0.02, max=5.0),
+    ParamSpec("bar_target_height_m", 0.10, "draw out: target of side a", "m", min=0.01, max=1.0),
+    ParamSpec("bar_target_width_m", 0.10, "draw out: target of side b", "m", min=0.01, max=1.0),
+    ParamSpec("bar_tolerance_m", 0.001, "draw out: every section within this of the target, both sides",
+              "m", min=1e-4, max=0.02),
+    ParamSpec("die_width_m", 0.08, "draw out: the die's width along the bar (the longest bite)", "m",
+              min=0.005, max=1.0),
+    ParamSpec("max_reduction_fraction", 0.15, "draw out: largest height reduction of one blow", "",
+              min=0.01, max=0.5),
+    ParamSpec("resistance_j_per_m3", 200e6,
+              "draw out: initial k_v of E = k_v V ln(h/h') (flow stress over the deforming share)", "J/m^3",
+              min=1e6, max=1e10),
+    ParamSpec("manipulator_travel_speed_mps", 0.45, "draw out: carriage speed moves are planned with",
+              "m/s", min=0.01, max=5.0),
+    ParamSpec("manipulator_travel_accel_mps2", 0.9, "draw out: carriage acceleration moves are planned with",
+              "m/s^2", min=0.01, max=20.0),
+    ParamSpec("manipulator_rotation_speed_radps", 2.8, "draw out: tong rotation speed moves are planned with",
+              "rad/s", min=0.01, max=20.0),
+    ParamSpec("manipulator_rotation_accel_radps2", 5.6,
+              "draw out: tong rotation acceleration moves are planned with", "rad/s^2", min=0.01, max=100.0),
+    ParamSpec("permit_timeout_s", 0.5,
+              "interlock: a strike is commanded only while the manipulator's newest readiness says "
+              "ready and is at most this old (sample clock)", "s", min=0.02, max=5.0),
+    ParamSpec("interlock_period_s", 0.1, "interlock: period of /hammer/interlock while nothing changes "
+              "(sample clock; every phase change is sent at once)", "s", min=0.004, max=5.0),
 ))

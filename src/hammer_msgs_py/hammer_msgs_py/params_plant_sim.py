@@ -58,4 +58,14 @@ PLANT_SIM_PARAMS = register(Nodes.PLANT_SIM, (
               "mA", min=-5.0, max=5.0),
     ParamSpec("fault_supply_pressure_loss", 0.0,
               "fraction of the pump pressure setting lost (1 = pump lost)", "", min=0.0, max=1.0),
+    # A bar held by the manipulator instead of one billet (docs/PLANT.md, "The bar").
+    ParamSpec("bar_length_m", 0.0, "a bar of this length lies under the die, held by the manipulator "
+              "(its /hammer/manipulator/state places it); 0 = the single billet of "
+              "initial_workpiece_height_m", "m", min=0.0, max=5.0, read_only=True),
+    ParamSpec("bar_height_m", 0.12, "the bar's side vertical at rotation 0 (a)", "m", min=0.01, max=1.0,
+              read_only=True),
+    ParamSpec("bar_width_m", 0.12, "the bar's other side (b)", "m", min=0.01, max=1.0, read_only=True),
+    ParamSpec("bar_sections", 60, "sections the bar starts with (blows split them at the die's edges)", "",
+              min=1, max=10000, read_only=True),
+    ParamSpec("die_width_m", 0.08, "the die's width along the bar", "m", min=0.005, max=1.0, read_only=True),
 ))

@@ -166,6 +166,16 @@ class Bar:
         return Upset(int(hit.size), top, height_after_m, self.total_length_m - length_before,
                      volume_before, self.volume_m3)
 
+    def set_height(self, travel_m: float, rotation_rad: float, die_width_m: float, height_m: float) -> None:
+        """A measurement: the sections under the die are ``height_m`` tall (an estimate's
+        correction; lengths and the other side stay)."""
+        for edge in (travel_m - 0.5 * die_width_m, travel_m + 0.5 * die_width_m):
+            self._split_at(edge)
+        idx, _ = self._covered(travel_m, die_width_m)
+        h = self.a if vertical_side(rotation_rad) == 0 else self.b
+        h[idx] = height_m
+        self._merge()
+
     def _merge(self) -> None:
         """Join neighbours of equal section (keeps the count bounded blow after blow)."""
         if self.length.size < 2:

@@ -51,7 +51,7 @@ class ForgingWorld:
         self._was_in_contact = False
         self._contact_pose: tuple[float, float] | None = None
         self._moved_this_contact = False
-        self._initial_top_m = self.contact().top_m
+        self._initial_top_m = float(self.bar.heights_m(self.rotation_rad).max())
         self.sync()
 
     def contact(self) -> Contact:
@@ -60,7 +60,8 @@ class ForgingWorld:
     def axis_drop_m(self) -> float:
         """How far the bar's axis at the die lies below where it lay at the start (the tongs
         follow it down: their vertical compliance)."""
-        return 0.5 * (self._initial_top_m - self.contact().top_m)
+        top = self.contact().top_m
+        return 0.5 * (self._initial_top_m - top) if top > 0.0 else 0.0
 
     def set_pose(self, travel_m: float, rotation_rad: float, moving: bool) -> None:
         """The manipulator's latest state; counted as a move under the die while the ram is on

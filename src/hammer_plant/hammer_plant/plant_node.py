@@ -31,18 +31,21 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray
 
 from hammer_msgs_py import labelled
-from hammer_msgs_py.adapters import AdcFrame, HammerState, PlantPressures, ValveCommand
+from hammer_msgs_py.adapters import (AdcFrame, BarProfile, HammerState, ManipulatorState, PlantPressures,
+                                     ValveCommand)
 from hammer_msgs_py.diagnostics import ERROR, OK, WARN, DiagnosticReport
 from hammer_msgs_py.errors import ContractError
 from hammer_msgs_py.names import SAFE_VALVE_CURRENT_MA, Nodes, Topics
 from hammer_msgs_py.parameters import declare
 from hammer_msgs_py.params_plant_sim import MODE_LOCKSTEP, MODE_REALTIME, PLANT_SIM_PARAMS
-from hammer_msgs_py.qos import CLOCK_QOS, SAMPLE_QOS
+from hammer_msgs_py.qos import CLOCK_QOS, REFERENCE_QOS, SAMPLE_QOS
 from hammer_msgs_py.runtime import attach_diagnostics, destroyed_if_init_fails, run_node
 from hammer_msgs_py.timeconv import s_to_stamp
 from hammer_msgs_py.writers import WRITER_CHECK_PERIOD_S, WriterWatch, poll_writers
 
 from .faults import AdcFaultInjector, AdcFaultSettings
+from .forging import BarSettings, ForgingWorld
+from .manipulator import ManipulatorLimits
 from .latency import LatencyMonitor
 from .model import HammerPlant
 from .params import PlantParams
@@ -63,7 +66,8 @@ class PlantSimNode(Node):
         self.report = DiagnosticReport(name=f"{self.get_name()}: plant simulator")
         for counter in ("samples", "commands_received", "commands_refused", "late_commands", "realtime_overruns",
                         "frames_dropped", "spiked_samples", "truth_refused", "parameters_refused",
-                        "amplifier_timeouts", "writer_conflicts", "safe_current_steps"):
+                        "amplifier_timeouts", "writer_conflicts", "safe_current_steps",
+                        "manipulator_states", "manipulator_states_refused", "moves_under_die", "bar_upsets"):
             self.report.counters[counter] = 0
         self._values = declare(self, PLANT_SIM_PARAMS, on_change=self._on_parameters)
         v = self._values
@@ -79,6 +83,20 @@ class PlantSimNode(Node):
                              servo_position_m=v["initial_servo_position_m"])
         except ValueError as err:
             raise ContractError("initial_workpiece_height_m", v["initial_workpiece_height_m"], str(err)) from None
+        self.world: ForgingWorld | None = None
+        if v["bar_length_m"] > 0.0:
+            if v["initial_workpiece_height_m"] != 0.0:
+                raise ContractError("initial_workpiece_height_m", v["initial_workpiece_height_m"],
+                                    "must be 0 with a bar (bar_length_m > 0): the bar under the die sets it")
+            try:
+                settings = BarSettings(v["bar_height_m"], v["bar_width_m"], v["bar_length_m"],
+                                       v["bar_sections"], v["die_width_m"])
+                # Until the manipulator reports, the bar is taken as lying beside the die.
+                self.world = ForgingWorld(self.plant, settings, travel_m=-10.0)
+            except ValueError as err:
+                raise ContractError("bar_length_m", v["bar_length_m"], str(err)) from None
+        self._still = ManipulatorLimits()
+        self._bar_version = -1
         tr_params = self.plant.params.transducers
         self._faults = AdcFaultInjector(self._fault_settings(v), seed=v["seed"],
                                         adc_range_v=(tr_params.adc_min_v, tr_params.adc_max_v))
@@ -106,6 +124,10 @@ class PlantSimNode(Node):
             Float64MultiArray, Topics.PLANT_PRESSURES, SAMPLE_QOS,
             event_callbacks=PublisherEventCallbacks(matched=self._on_pressures_matched))
         self._clock_pub = self.create_publisher(ClockMsg, Topics.CLOCK, CLOCK_QOS)
+        if self.world is not None:
+            self._bar_pub = self.create_publisher(Float64MultiArray, Topics.PLANT_BAR, REFERENCE_QOS)
+            self.create_subscription(JointState, Topics.MANIPULATOR_STATE, self._on_manipulator, SAMPLE_QOS,
+                                     raw=True)
         self._pressure_labels = PlantPressures.labels()
         self._pressures_msg = labelled.encode(self._pressure_labels, [0.0] * len(self._pressure_labels))
         self._clock_msg = ClockMsg()
@@ -229,7 +251,7 @@ class PlantSimNode(Node):
         if due < 1:
             return
         for _ in range(due):
-            self.plant.step(self._valve_ma(), self.period_s)
+            self._step(self._valve_ma())
         self._sequence += due
         if due > 1:
             self.report.count("realtime_overruns", due - 1)
@@ -267,8 +289,42 @@ class PlantSimNode(Node):
             self.get_logger().warning(f"{self.writers.reason()}: its commands drive the valve again")
         self._publish_diagnostics()
 
+    def _step(self, current_ma: float) -> None:
+        if self.world is None:
+            self.plant.step(current_ma, self.period_s)
+            return
+        self.world.step(current_ma, self.period_s)
+        self.report.counters["moves_under_die"] = self.world.moves_under_die
+        self.report.counters["bar_upsets"] = self.world.upsets
+
+    def _on_manipulator(self, raw: bytes) -> None:
+        try:
+            state = ManipulatorState.from_bytes(raw)
+        except ContractError as err:
+            self.report.counters["manipulator_states_refused"] += 1
+            self.last_refusal = str(err)
+            return
+        self.report.counters["manipulator_states"] += 1
+        moving = (abs(state.travel_speed_mps) >= self._still.still_speed_mps
+                  or abs(state.rotation_speed_radps) >= self._still.still_speed_radps)
+        self.world.set_pose(state.travel_m, state.rotation_rad, moving)
+
+    def _publish_bar(self, t: float) -> None:
+        world = self.world
+        bar = world.bar
+        try:
+            msg = BarProfile(t, world.upsets, world.moves_under_die, world.axis_drop_m(),
+                             tuple(bar.centres_m().tolist()), tuple(bar.length.tolist()),
+                             tuple(bar.a.tolist()), tuple(bar.b.tolist())).to_msg()
+        except ContractError as err:
+            self.report.counters["truth_refused"] += 1
+            self.last_refusal = str(err)
+            return
+        self._bar_pub.publish(msg)
+        self._bar_version = world.version
+
     def _advance(self) -> None:
-        self.plant.step(self._valve_ma(), self.period_s)
+        self._step(self._valve_ma())
         self._sequence += 1
         self._publish_sample()
 
@@ -291,6 +347,8 @@ class PlantSimNode(Node):
             self._latency.sample_published(time.perf_counter())
         if self._truth_due():
             self._publish_truth(t)
+        if self.world is not None and self.world.version != self._bar_version:
+            self._publish_bar(t)
         self._awaiting = self.mode == MODE_LOCKSTEP
         self._published_at = time.monotonic()
 

@@ -125,10 +125,11 @@ def build_graph(context, controller: ControllerSetup, *, initial_ram_height_m: f
                 bag_path: Path | None = None, plant_overrides: dict | None = None,
                 workpiece_height_m: float = 0.0, clock_period_s: float = CELL_CLOCK_PERIOD_S,
                 with_planner: bool = True, composed: bool = False,
-                planner_overrides: dict | None = None) -> list:
+                planner_overrides: dict | None = None, manipulator_overrides: dict | None = None) -> list:
     """Instantiate the cell's nodes on ``context``: plant_sim, sensor_driver, controller,
     the planner unless ``with_planner`` is false (with ``planner_overrides`` as its
-    parameters), and the recorder when ``bag_path`` is given.
+    parameters), manipulator_sim when ``manipulator_overrides`` is given (a dict, maybe
+    empty), and the recorder when ``bag_path`` is given.
     ``composed``: the driver and the controller as the control stack (the state handed over
     in-process, control_stack.py); false (the lockstep experiments' layout, whose results
     docs/RESULTS.md quotes): two nodes joined by /hammer/state.
@@ -170,6 +171,11 @@ def build_graph(context, controller: ControllerSetup, *, initial_ram_height_m: f
         planner_values = dict(sim, workpiece_height_m=float(workpiece_height_m)) if workpiece_height_m > 0 else dict(sim)
         planner_values.update(planner_overrides or {})
         nodes.append(PlannerNode(context=context, parameter_overrides=params(planner_values)))
+    if manipulator_overrides is not None:
+        from hammer_plant.manipulator_node import ManipulatorSimNode
+
+        nodes.append(ManipulatorSimNode(context=context, parameter_overrides=params(
+            dict(sim, **manipulator_overrides))))
     if bag_path is not None:
         from hammer_sensors.bag.recorder_node import BagRecorder
 

@@ -23,6 +23,12 @@ from hammer_plant.bar import QUARTER_TURN_RAD, Bar, vertical_side
 
 from .errors import RequestRefused, require_range
 
+RECENT_BLOWS = 12  # blows the deformation law is fitted on
+NO_MARK_STRAIN = 2e-4  # a blow that changed the height by less left no mark
+MAX_INEFFECTIVE_BLOWS = 2  # then a bite within the whole tolerance is accepted as it is
+ESCALATION = 1.5  # each blow in a row that left no mark makes the next this much heavier
+THRESHOLD_CAP = 0.3  # the elastic threshold is never taken above this share of the heaviest recent blow
+
 
 @dataclass(frozen=True)
 class DrawOutSpec:
@@ -108,6 +114,8 @@ class DrawOut:
         self.estimate = Bar(spec.start_a_m, spec.start_b_m, spec.length_m, spec.sections)
         self.initial_volume_m3 = self.estimate.volume_m3
         self.k_v = spec.resistance_j_per_m3
+        self.threshold_j = 0.0  # a blow lighter than this only springs back
+        self._recent: list[tuple[float, float]] = []  # (V ln(h/h'), delivered energy)
         self.pass_index = 0
         self.blows = 0
         self.blows_in_pass = 0
@@ -115,6 +123,11 @@ class DrawOut:
         self.finished = False
         self.outcome = ""
         self.pass_profiles: list[dict] = []  # the estimate after each pass
+        # Blows in a row on this bite that left no mark; stretches of this pass accepted as
+        # close as the hammer brings them (within the whole tolerance, the lightest blows no
+        # longer deform them).
+        self.ineffective = 0
+        self._accepted: list[tuple[float, float]] = []
 
     @property
     def rotation_rad(self) -> float:
@@ -135,13 +148,16 @@ class DrawOut:
         target = spec.target_for(rotation)
         heights = self.estimate.heights_m(rotation)
         starts = self.estimate.starts_m()
-        above = [i for i in range(len(heights)) if heights[i] > target + spec.working_tolerance_m]
+        centres = self.estimate.centres_m()
+        above = [i for i in range(len(heights)) if heights[i] > target + spec.working_tolerance_m
+                 and not any(lo <= centres[i] <= hi for lo, hi in self._accepted)]
         if not above:
             return None
         w = spec.die_width_m
         lo = float(starts[above[0]]) - spec.bite_overlap_fraction * w
         total = self.estimate.total_length_m
-        centre = min(lo + 0.5 * w, total - 0.5 * w)
+        # The last bite hangs over the estimate's end by the overlap: the bar may be longer.
+        centre = min(lo + 0.5 * w, total - (0.5 - spec.bite_overlap_fraction) * w)
         return max(centre, 0.5 * w)
 
     def next_bite(self) -> Bite | None:
@@ -168,7 +184,12 @@ class DrawOut:
                 aim = max(h - spec.approach_fraction * remaining, final)
                 aim = min(aim, h - spec.finish_reduction_m)
             aim = max(aim, h * (1.0 - spec.max_reduction_fraction))
-            energy = self.k_v * contact.volume_m3 * math.log(h / aim)
+            if self.ineffective >= MAX_INEFFECTIVE_BLOWS and h - target <= spec.tolerance_m:
+                self._accepted.append((centre - 0.5 * spec.die_width_m, centre + 0.5 * spec.die_width_m))
+                self.ineffective = 0
+                continue
+            energy = self.threshold_j + self.k_v * contact.volume_m3 * math.log(h / aim)
+            energy *= ESCALATION ** self.ineffective
             energy = min(max(energy, self._min_energy(h) * 1.001), self._max_energy(h) * 0.999)
             return Bite(self.pass_index, centre, rotation, h, aim, contact.volume_m3, energy)
         return None
@@ -179,6 +200,8 @@ class DrawOut:
         self.idle_passes = self.idle_passes + 1 if self.blows_in_pass == 0 else 0
         self.pass_index += 1
         self.blows_in_pass = 0
+        self.ineffective = 0
+        self._accepted = []
         if self.idle_passes >= 2:
             self._finish(f"two passes in a row found nothing above the target; {self._error_text()}")
         elif self.pass_index >= self.spec.max_passes:
@@ -203,9 +226,43 @@ class DrawOut:
         if not (math.isfinite(height_after_m) and 0.0 < height_after_m):
             return
         h_before = bite.workpiece_height_m
-        if height_after_m < h_before:
-            self.estimate.upset(bite.travel_m, bite.rotation_rad, self.spec.die_width_m, height_after_m)
-            strain = math.log(h_before / height_after_m)
-            if strain > 1e-4 and math.isfinite(delivered_energy_j) and delivered_energy_j > 0.0:
-                measured = delivered_energy_j / (bite.volume_m3 * strain)
-                self.k_v *= (measured / self.k_v) ** self.spec.learning_gain
+        if height_after_m >= h_before:
+            # The die stopped above where the estimate had the bar: the bar is taller there
+            # than estimated. The measurement wins; the blow teaches nothing about k_v.
+            self.estimate.set_height(bite.travel_m, bite.rotation_rad, self.spec.die_width_m, height_after_m)
+            self.ineffective += 1
+            return
+        self.estimate.upset(bite.travel_m, bite.rotation_rad, self.spec.die_width_m, height_after_m)
+        strain = math.log(h_before / height_after_m)
+        self.ineffective = self.ineffective + 1 if strain <= NO_MARK_STRAIN else 0
+        if math.isfinite(delivered_energy_j) and delivered_energy_j > 0.0:
+            self._learn(bite.volume_m3 * strain if strain > NO_MARK_STRAIN else 0.0, delivered_energy_j)
+
+    def _largest(self) -> float:
+        return max((e for _, e in self._recent), default=0.0)
+
+    def _learn(self, work_volume: float, energy_j: float) -> None:
+        """E = E_th + k_v V ln(h/h'): a straight line in V ln(h/h'); with enough spread among
+        the recent blows, fit it (slope k_v, intercept E_th); before that move k_v only."""
+        if work_volume <= 0.0:
+            # It left no mark: the threshold is at least this energy (bounded by the fit's clamp).
+            self.threshold_j = max(self.threshold_j, min(energy_j, THRESHOLD_CAP * self._largest()))
+            return
+        self._recent = (self._recent + [(work_volume, energy_j)])[-RECENT_BLOWS:]
+        xs = [x for x, _ in self._recent]
+        if len(self._recent) >= 4 and max(xs) > 3.0 * min(xs):
+            n = len(xs)
+            mx = sum(xs) / n
+            my = sum(e for _, e in self._recent) / n
+            sxx = sum((x - mx) ** 2 for x in xs)
+            sxy = sum((x - mx) * (e - my) for x, e in self._recent)
+            if sxx > 0.0 and sxy > 0.0:
+                slope = sxy / sxx
+                intercept = my - slope * mx
+                k_new = min(max(slope, 1e6), 1e10)
+                self.k_v *= (k_new / self.k_v) ** self.spec.learning_gain
+                self.threshold_j = min(max(intercept, 0.0), THRESHOLD_CAP * self._largest())
+                return
+        if energy_j > self.threshold_j:
+            measured = (energy_j - self.threshold_j) / work_volume
+            self.k_v *= (min(max(measured, 1e6), 1e10) / self.k_v) ** self.spec.learning_gain

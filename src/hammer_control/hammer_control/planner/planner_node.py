@@ -23,11 +23,13 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Empty, Float64MultiArray
+from std_msgs.msg import Empty, Float64MultiArray, String
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
-from hammer_msgs_py.adapters import BlowReport, ControllerStatus, HammerState, ReferenceTrajectory
+from hammer_msgs_py.adapters import (BlowReport, ControllerStatus, HammerState, InterlockStatus,
+                                     ManipulatorMove, ManipulatorReady, ManipulatorState,
+                                     ReferenceTrajectory)
 from hammer_msgs_py.clock_offset import describe_offset, offset_ms
 from hammer_msgs_py.diagnostics import OK, WARN, DiagnosticReport
 from hammer_msgs_py.errors import ContractError
@@ -39,18 +41,23 @@ from hammer_msgs_py.runtime import attach_diagnostics, destroyed_if_init_fails, 
 from hammer_msgs_py.writers import ForeignWriterWatch, OwnPayloads, names_text, poll_writers, Writer
 
 from .calibration import load_calibration
+from . import interlock
 from .controller_watch import ControllerWatch
+from .draw_out import DrawOut
+from .draw_out_job import Action, AxisPlan, DrawOutJob
 from .energy_model import EnergyModelParams
 from .errors import RequestRefused
 from .learning import EnergyLearner, LiftOffsetLearner
 from .programs import BlowProgram, ProgramEvent, SingleBlow, StateSample
-from .settings import build_program, check_request, planner_config
+from .settings import build_program, check_request, draw_out_spec, planner_config
 
 _COUNTERS = ("states", "states_refused", "strikes_accepted", "requests_refused", "blows",
              "references_published", "missed_blows", "strike_delays", "late_strikes", "stops",
              "publish_errors", "blow_requests", "statuses", "statuses_refused", "programs_aborted",
              "statuses_refused_clock", "foreign_references",
-             "foreign_references_refused")
+             "foreign_references_refused", "readiness", "readiness_refused", "manipulator_states",
+             "manipulator_states_refused", "strikes_held", "cycles_stopped", "manipulator_moves",
+             "jobs_started", "jobs_finished")
 # Other writers' references as they come from now on: volatile, so a reference another
 # node sent long ago (the topic is transient-local) does not count as one sent now.
 _WATCH_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
@@ -93,6 +100,19 @@ class PlannerNode(Node):
         self.other_writers = ForeignWriterWatch()
         self.other_writer_names = "none"
         self.create_subscription(JointTrajectory, Topics.REFERENCE, self._on_reference, _WATCH_QOS, raw=True)
+        # The interlock with the manipulator (draw_out): docs/INTERFACES.md, "Interlock".
+        self.permit = interlock.PermitWatch(float(self.values["permit_timeout_s"]))
+        self.job: DrawOutJob | None = None
+        self.job_result: dict = {}
+        self._interlock_pub = self.create_publisher(Float64MultiArray, Topics.INTERLOCK, EVENT_QOS)
+        self._held_pub = self.create_publisher(String, Topics.STRIKES_HELD, EVENT_QOS)
+        self._move_pub = self.create_publisher(JointTrajectory, Topics.MANIPULATOR_COMMAND, EVENT_QOS)
+        self.create_subscription(Float64MultiArray, Topics.MANIPULATOR_READY, self._on_readiness, SAMPLE_QOS,
+                                 raw=True)
+        self.create_subscription(JointState, Topics.MANIPULATOR_STATE, self._on_manipulator, SAMPLE_QOS,
+                                 raw=True)
+        self._last_phase = None
+        self._interlock_sent_s = -1e9
         self.create_service(Trigger, Services.STRIKE, self._on_strike)
         self.create_service(Trigger, Services.STOP, self._on_stop)
         self.publish_diagnostics = attach_diagnostics(self, self._reports, self.values["diagnostics_period_s"])
@@ -123,6 +143,10 @@ class PlannerNode(Node):
         r.values["controller"] = self.controller.not_ready_reason() or "armed"
         r.values["other_reference_writers"] = self.other_writer_names
         r.values["energy_ratio"] = f"{self.energy_learner.ratio:.4f}"
+        r.values["permit"] = self.permit.refusal(self.last_sample.time_s) or "fresh" if self.last_sample else "no state"
+        if self.job is not None:
+            r.values["draw_out"] = (f"pass {self.job.job.pass_index}, blow {self.job.job.blows}, "
+                                    f"{self.job.state}")
         r.values["lift_offset_m"] = f"{self.lift_learner.offset_m:.4f}"
         r.values["clock_tolerance_s"] = f"{self.controller.clock_tolerance_s:g}"
         r.values["status_lead_offset_beyond_ms"] = offset_ms(self.controller.status_lead.last_beyond_s)
@@ -145,6 +169,7 @@ class PlannerNode(Node):
         self.energy_learner.gain = config.energy_learning_gain
         self.lift_learner.gain = config.lift_offset_gain
         self.controller.timeout_s = float(merged["controller_status_timeout_s"])
+        self.permit.timeout_s = float(merged["permit_timeout_s"])
         self.controller.set_clock_tolerance(merged["clock_tolerance_s"])
         return None
 
@@ -159,6 +184,9 @@ class PlannerNode(Node):
         sample = StateSample(state.sample_time_s, state.ram_position_m, state.ram_velocity_mps)
         self.last_sample = sample
         self.controller.on_state(sample.time_s, time.monotonic())
+        if self.job is not None:
+            self._job_sample(sample)
+            return
         if self.program is None:
             return
         reason = self.controller.not_ready_reason()
@@ -210,6 +238,14 @@ class PlannerNode(Node):
             self.values["workpiece_height_m"] = b.workpiece_height_m
         if event.finished:
             program = self.program
+            if self.job is not None:
+                self.program = None
+                blow = program.blows[-1] if program.blows else None
+                now = self.last_sample.time_s if self.last_sample is not None else 0.0
+                self._job_action(self.job.cycle_ended(
+                    now, blow.workpiece_height_m if blow is not None else None,
+                    blow.delivered_energy_j if blow is not None else 0.0))
+                return
             self.report.counters["missed_blows"] += program.missed_blows
             self.report.counters["strike_delays"] += program.strike_delays
             self.report.counters["late_strikes"] += program.late_strikes
@@ -217,6 +253,138 @@ class PlannerNode(Node):
             self.get_logger().info(f"program ended: {program.message}")
             self.program = None
             self.publish_diagnostics()
+
+    # ------------------------------------------------------------------ draw_out and the interlock
+    def _on_readiness(self, raw: bytes) -> None:
+        try:
+            r = ManipulatorReady.from_bytes(raw)
+        except ContractError as err:
+            self._refuse("readiness_refused", f"manipulator readiness refused: {err}")
+            return
+        self.report.count("readiness")
+        self.permit.observe(interlock.Readiness(r.stamp_s, r.in_position, r.still))
+
+    def _on_manipulator(self, raw: bytes) -> None:
+        try:
+            m = ManipulatorState.from_bytes(raw)
+        except ContractError as err:
+            self._refuse("manipulator_states_refused", f"manipulator state refused: {err}")
+            return
+        self.report.count("manipulator_states")
+        if self.job is not None:
+            self.job.on_pose(m.travel_m, m.rotation_rad)
+
+    def _phase(self) -> str:
+        if self.program is None:
+            return interlock.CLEAR
+        if self.program.phase == "returning":
+            return interlock.RETURNING
+        if self.program.on_workpiece:
+            return interlock.ON_WORKPIECE
+        return interlock.STRIKING
+
+    def _publish_interlock(self, now_s: float, force: bool = False) -> None:
+        phase = self._phase()
+        if not force and phase == self._last_phase and now_s - self._interlock_sent_s < self.values["interlock_period_s"]:
+            return
+        due = self.job.time_to_strike_s(now_s) if (self.job is not None and phase == interlock.CLEAR) else -1.0
+        try:
+            msg = InterlockStatus(max(now_s, 0.0), interlock.phase_code(phase), interlock.may_move(phase),
+                                  min(due, 3600.0), self.report.counters["strikes_held"],
+                                  self.permit.permitted(now_s)).to_msg()
+        except ContractError as err:
+            self._refuse("publish_errors", f"interlock not published: {err}")
+            return
+        self._interlock_pub.publish(msg)
+        self._last_phase, self._interlock_sent_s = phase, now_s
+
+    def _job_sample(self, sample: StateSample) -> None:
+        reason = self.controller.not_ready_reason()
+        if reason is not None:
+            self._refuse("programs_aborted", f"draw out aborted: {reason}")
+            if self.program is not None:
+                self._handle(self.program.abort(reason))
+            self._end_job(f"aborted: {reason}")
+            return
+        if self.program is None:
+            self._job_action(self.job.idle(sample.time_s))
+        else:
+            self._job_action(self.job.during_cycle(sample.time_s, self.program.strike_started(sample.time_s)))
+            if self.program is not None:
+                self._handle(self.program.update(sample))
+        self._publish_interlock(sample.time_s)
+
+    def _job_action(self, action: Action) -> None:
+        job = self.job
+        if job is None:
+            return
+        now = self.last_sample.time_s if self.last_sample is not None else 0.0
+        if action.held:
+            self.report.count("strikes_held")
+            self.last_refusal = f"strike held: {action.held}"
+            self.get_logger().warning(self.last_refusal, throttle_duration_sec=1.0)
+            self._held_pub.publish(String(data=action.held))
+        if action.move is not None:
+            m = action.move
+            try:
+                self._move_pub.publish(ManipulatorMove(((m.duration_s, m.travel_m, m.rotation_rad),)).to_msg())
+                self.report.count("manipulator_moves")
+            except ContractError as err:
+                self._end_job(f"move not sent: {err}")
+                return
+        if action.stop_cycle and self.program is not None and self.last_sample is not None:
+            self.report.count("cycles_stopped")
+            self._handle(self.program.stop(self.last_sample))
+        if action.strike is not None:
+            bite = action.strike
+            program = BlowProgram(self.config, SingleBlow(bite.energy_j), bite.workpiece_height_m,
+                                  self.energy_learner, self.lift_learner)
+            ok, message = self._start(program, quiet=True)
+            if not ok:
+                self._end_job(f"blow refused: {message}")
+                return
+        if action.finished:
+            self._end_job(action.message)
+            return
+        self._publish_interlock(now, force=action.strike is not None or action.move is not None)
+
+    def _end_job(self, message: str) -> None:
+        job = self.job
+        self.job = None
+        self.report.count("jobs_finished")
+        if job is not None:
+            self.job_result = {"outcome": message, "blows": job.job.blows, "passes": len(job.job.pass_profiles),
+                               "strikes_held": job.held.count, "cycles_stopped": job.stopped_cycles,
+                               "pass_profiles": job.job.pass_profiles}
+        self.last_outcome = f"draw out: {message}"
+        self.get_logger().info(self.last_outcome)
+        now = self.last_sample.time_s if self.last_sample is not None else 0.0
+        self._publish_interlock(now, force=True)
+        self.publish_diagnostics()
+
+    def _start_job(self) -> tuple[bool, str]:
+        if self.running or self.job is not None:
+            return False, self._refuse("requests_refused", "refused: a program is running; stop it first")
+        if self.last_sample is None:
+            return False, self._refuse("requests_refused", "refused: no state received yet")
+        reason = self.controller.not_ready_reason()
+        if reason is not None:
+            return False, self._refuse("requests_refused", f"refused: {reason}")
+        try:
+            spec = draw_out_spec(self.values)
+        except RequestRefused as refusal:
+            return False, self._refuse("requests_refused",
+                                       f"refused: {refusal.field}={refusal.value!r}: {refusal.reason}")
+        v = self.values
+        draw = DrawOut(spec, self.config.max_energy_j, self.config.min_energy_j)
+        self.job = DrawOutJob(draw, self.permit,
+                              AxisPlan(v["manipulator_travel_speed_mps"], v["manipulator_travel_accel_mps2"]),
+                              AxisPlan(v["manipulator_rotation_speed_radps"], v["manipulator_rotation_accel_radps2"]),
+                              settle_s=float(v["settle_s"]))
+        self.job_result = {}
+        self.report.count("jobs_started")
+        self._job_action(self.job.start(self.last_sample.time_s))
+        return True, "started draw_out"
 
     def _on_reference(self, raw: bytes) -> None:
         """Another node's reference: the planner yields (the handle wins over a program)."""
@@ -239,7 +407,7 @@ class PlannerNode(Node):
             self._handle(self.program.abort(reason))
 
     # ------------------------------------------------------------------ requests
-    def _start(self, program: BlowProgram) -> tuple[bool, str]:
+    def _start(self, program: BlowProgram, quiet: bool = False) -> tuple[bool, str]:
         if self.running:
             return False, self._refuse("requests_refused", "refused: a program is running; stop it first")
         busy_s = self.other_writers.busy_for_s(time.monotonic())
@@ -263,6 +431,10 @@ class PlannerNode(Node):
         return True, f"started {self.values['program']}"
 
     def _on_strike(self, request, response):
+        if self.values["program"] == "draw_out":
+            response.success, response.message = self._start_job()
+            self.publish_diagnostics()
+            return response
         try:
             program = build_program(self.values, self.config, self.energy_learner, self.lift_learner)
         except RequestRefused as refusal:
@@ -283,6 +455,13 @@ class PlannerNode(Node):
 
     def _on_stop(self, request, response):
         self.report.count("stops")
+        if self.job is not None:
+            job_running = self.running
+            self._end_job("stopped")
+            if job_running and self.last_sample is not None:
+                self._handle(self.program.stop(self.last_sample))
+            response.success, response.message = True, "draw out stopped after a safe return"
+            return response
         if not self.running:
             response.success, response.message = True, "idle: nothing to stop"
             return response
@@ -295,7 +474,8 @@ class PlannerNode(Node):
 def main(argv=None) -> int:
     return run_node(lambda args: PlannerNode(), prog="planner",
                     description="Blow-energy planner of the forging hammer: blow programs "
-                                "(single, continuous, forge to pass, pass schedule) -> ram "
+                                "(single, continuous, forge to pass, pass schedule, draw out with the "
+                                "manipulator) -> ram "
                                 "references on /hammer/reference, one report per blow on /hammer/blows.",
                     argv=argv, unique_name=Nodes.PLANNER)
 

@@ -491,6 +491,20 @@ class BlowProgram:
             self._period_s = check_blow_rate(rate, continuous_busy_time_s(self._next[1], self.config.cycle))
         return self._start_cycle(sample.time_s, sample.reference_position_m)
 
+    def strike_started(self, now_s: float) -> bool:
+        """Whether the strike has begun (a falling ram is not stopped): what ``stop`` decides by."""
+        if self.phase in ("returning", "done"):
+            return True
+        if self.phase == "cycle":
+            if self._waiting_since is not None:
+                return False
+            return now_s >= self._cycle_start_s + self._cycle.strike_start_s
+        return False
+
+    @property
+    def on_workpiece(self) -> bool:
+        return self.detector.in_contact
+
     def abort(self, reason: str) -> ProgramEvent:
         """End now, without a trajectory: the controller no longer takes one (disarmed,
         estop, silent) and its own safe state returns the ram."""

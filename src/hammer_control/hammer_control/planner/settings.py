@@ -9,6 +9,7 @@ from __future__ import annotations
 from dataclasses import replace
 from typing import Any, Mapping
 
+from .draw_out import DrawOutSpec
 from .energy_model import EnergyModelParams, invert_energy
 from .errors import RequestRefused
 from .learning import DeformationLearner, EnergyLearner, LiftOffsetLearner
@@ -57,8 +58,26 @@ def build_policy(values: Mapping[str, Any]) -> tuple[EnergyPolicy, float]:
     raise RequestRefused("program", program, "unknown program")
 
 
+def draw_out_spec(values: Mapping[str, Any]) -> DrawOutSpec:
+    """The draw-out job the parameters describe (validated: RequestRefused names the field)."""
+    return DrawOutSpec(start_a_m=float(values["bar_height_m"]), start_b_m=float(values["bar_width_m"]),
+                       length_m=float(values["bar_length_m"]),
+                       target_a_m=float(values["bar_target_height_m"]),
+                       target_b_m=float(values["bar_target_width_m"]),
+                       tolerance_m=float(values["bar_tolerance_m"]), die_width_m=float(values["die_width_m"]),
+                       max_reduction_fraction=float(values["max_reduction_fraction"]),
+                       resistance_j_per_m3=float(values["resistance_j_per_m3"])).validate()
+
+
 def check_request(values: Mapping[str, Any], config: PlannerConfig) -> None:
     """RequestRefused if the configured request is impossible (before any ram position)."""
+    if values["program"] == "draw_out":
+        spec = draw_out_spec(values)
+        top = max(spec.start_a_m, spec.start_b_m)
+        if top >= config.strike.max_lift_height_m - config.strike.min_drop_m:
+            raise RequestRefused("bar_height_m", spec.start_a_m,
+                                 f"leaves no stroke above the bar (lift limit {config.strike.max_lift_height_m} m)")
+        return
     policy, workpiece = build_policy(values)
     policy.check(config, workpiece)
     if values["program"] == "continuous":

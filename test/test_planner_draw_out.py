@@ -101,9 +101,10 @@ def test_a_job_draws_the_bar_to_the_target_conserving_volume_and_never_strikes_w
     truth, strikes, holds = _run(job, random.Random(3))
     assert job.state == job.DONE, job.message
     assert strikes and all(fresh for _, fresh, _ in strikes)
-    v0 = 0.12 * 0.12 * 0.30
+    spec = job.job.spec
+    v0 = spec.start_a_m * spec.start_b_m * spec.length_m
     assert truth.volume_m3 == pytest.approx(v0, rel=0.005)
-    assert truth.total_length_m > 0.30 * (0.12 / 0.10) ** 2 * 0.99
+    assert truth.total_length_m > spec.length_m * (0.12 / 0.10) ** 2 * 0.99
     ea = max(abs(truth.a - 0.10)) * 1e3
     eb = max(abs(truth.b - 0.10)) * 1e3
     assert max(ea, eb) <= 1.0, (ea, eb)

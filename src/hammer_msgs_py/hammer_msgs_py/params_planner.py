@@ -77,7 +77,7 @@ PLANNER_PARAMS = register(Nodes.PLANNER, (
     ParamSpec("bar_height_m", 0.12, "draw out: the bar's start side vertical at rotation 0 (a)", "m",
               min=0.01, max=1.0),
     ParamSpec("bar_width_m", 0.12, "draw out: the bar's other start side (b)", "m", min=0.01, max=1.0),
-    ParamSpec("bar_length_m", 0.30, "draw out: the bar's start length", "m", min=0.02, max=5.0),
+    ParamSpec("bar_length_m", 0.25, "draw out: the bar's start length", "m", min=0.02, max=5.0),
     ParamSpec("bar_target_height_m", 0.10, "draw out: target of side a", "m", min=0.01, max=1.0),
     ParamSpec("bar_target_width_m", 0.10, "draw out: target of side b", "m", min=0.01, max=1.0),
     ParamSpec("bar_tolerance_m", 0.001, "draw out: every section within this of the target, both sides",

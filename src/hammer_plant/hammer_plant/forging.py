@@ -26,7 +26,7 @@ POSE_TOLERANCE_RAD = 2e-3
 class BarSettings:
     a_m: float = 0.12
     b_m: float = 0.12
-    length_m: float = 0.30
+    length_m: float = 0.25
     sections: int = 60
     die_width_m: float = 0.08
 

@@ -18,20 +18,20 @@ from pathlib import Path
 
 from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import SetBool, Trigger
 
 from hammer_msgs_py import ContractError, Nodes, Services, Topics
 from hammer_msgs_py.adapters import BarProfile, ManipulatorState, PlantPressures
 from hammer_msgs_py.params_planner import PLANNER_PARAMS
-from hammer_msgs_py.qos import DIAGNOSTICS_QOS, REFERENCE_QOS, SAMPLE_QOS
+from hammer_msgs_py.qos import DIAGNOSTICS_QOS, EVENT_QOS, REFERENCE_QOS, SAMPLE_QOS
 from hammer_msgs_py.runtime import close_nodes, make_executor, private_context, spin_until
 
 from .experiments import ControllerSetup
 from .runner import CellOperator, build_graph
 
 PLANNER_DEFAULTS = {p.name: p.default for p in PLANNER_PARAMS}
-START_RAM_HEIGHT_M = 0.32  # parked above the bar: room for the tongs and a short lift
+START_RAM_HEIGHT_M = 0.28  # parked above the bar: room for the tongs and a short lift
 # The bar of the job: laboratory scale (docs/PLANNER.md, "Drawing out", says why).
 BAR = {"height_m": PLANNER_DEFAULTS["bar_height_m"], "width_m": PLANNER_DEFAULTS["bar_width_m"],
        "length_m": PLANNER_DEFAULTS["bar_length_m"], "die_width_m": PLANNER_DEFAULTS["die_width_m"]}
@@ -51,6 +51,8 @@ class DrawOutRun:
     target_b_m: float = PLANNER_DEFAULTS["bar_target_width_m"]
     planner_counters: dict = field(default_factory=dict)
     check: dict = field(default_factory=dict)
+    bar: dict = field(default_factory=lambda: dict(BAR))
+    held: list = field(default_factory=list)
 
     @property
     def section_errors_mm(self) -> tuple[float, float]:
@@ -74,8 +76,8 @@ class DrawOutRun:
                 "interlock_check": {k: v for k, v in self.check.items() if k != "details"},
                 "volume_change_pct": round(self.volume_change_pct, 4),
                 "passes": len(self.passes),
-                "start_section_mm": [BAR["height_m"] * 1e3, BAR["width_m"] * 1e3],
-                "start_length_mm": BAR["length_m"] * 1e3,
+                "start_section_mm": [self.bar["height_m"] * 1e3, self.bar["width_m"] * 1e3],
+                "start_length_mm": self.bar["length_m"] * 1e3,
                 "target_section_mm": [self.target_a_m * 1e3, self.target_b_m * 1e3],
                 "final_length_mm": round(1e3 * sum(self.final.length_m), 1),
                 "outcome": self.outcome, "wall_s": round(self.wall_s, 1),
@@ -144,79 +146,126 @@ class _JobListener:
         return before[-1] if before else None
 
 
-def run_draw_out(bag_path: Path | None, sample_rate_hz: float = 250.0, timeout_s: float = 240.0,
+class DrawOutCell:
+    """The draw-out graph on a private context, brought up and armed; ``start()`` asks the
+    planner for the job; ``spin_until`` runs the lockstep loop.  Nodes by name in ``nodes``."""
+
+    def __init__(self, context, bag_path: Path | None = None, sample_rate_hz: float = 250.0,
                  planner_overrides: dict | None = None, manipulator_overrides: dict | None = None,
-                 progress=None) -> DrawOutRun:
-    with private_context() as context:
-        return _draw_out_in(context, bag_path, sample_rate_hz, timeout_s, planner_overrides or {},
-                            manipulator_overrides or {}, progress)
+                 bar: dict | None = None) -> None:
+        self.bar = dict(BAR, **(bar or {}))
+        b = self.bar
+        plant = {"bar_length_m": b["length_m"], "bar_height_m": b["height_m"], "bar_width_m": b["width_m"],
+                 "bar_sections": SECTIONS, "die_width_m": b["die_width_m"], "initial_workpiece_height_m": 0.0}
+        planner = {"program": "draw_out", "bar_length_m": b["length_m"], "bar_height_m": b["height_m"],
+                   "bar_width_m": b["width_m"], "die_width_m": b["die_width_m"], **(planner_overrides or {})}
+        self.targets = (planner.get("bar_target_height_m", PLANNER_DEFAULTS["bar_target_height_m"]),
+                        planner.get("bar_target_width_m", PLANNER_DEFAULTS["bar_target_width_m"]))
+        self.executor = make_executor(context)
+        self.node_list: list = []
+        try:
+            self.node_list = build_graph(context, ControllerSetup("fuzzy_pid", "fuzzy_pid"),
+                                         initial_ram_height_m=START_RAM_HEIGHT_M, sample_rate_hz=sample_rate_hz,
+                                         bag_path=bag_path, plant_overrides=plant, planner_overrides=planner,
+                                         manipulator_overrides=manipulator_overrides or {})
+            self.operator = CellOperator(context=context)
+            self.listener = _JobListener(self.operator)
+            self.held: list[str] = []
+            self.operator.create_subscription(String, Topics.STRIKES_HELD, lambda m: self.held.append(m.data),
+                                              EVENT_QOS)
+            self.strike = self.operator.create_client(Trigger, Services.STRIKE)
+            self.node_list.append(self.operator)
+            self.nodes = {n.get_name(): n for n in self.node_list}
+            for node in self.node_list:
+                self.executor.add_node(node)
+            self._bring_up()
+        except BaseException:
+            self.close()
+            raise
 
-
-def _draw_out_in(context, bag_path, sample_rate_hz, timeout_s, planner_overrides, manipulator_overrides,
-                 progress) -> DrawOutRun:
-    run = DrawOutRun()
-    executor = make_executor(context)
-    nodes: list = []
-    wall = time.perf_counter()
-    try:
-        plant = {"bar_length_m": BAR["length_m"], "bar_height_m": BAR["height_m"], "bar_width_m": BAR["width_m"],
-                 "bar_sections": SECTIONS, "die_width_m": BAR["die_width_m"], "initial_workpiece_height_m": 0.0}
-        planner = {"program": "draw_out", **planner_overrides}
-        nodes = build_graph(context, ControllerSetup("fuzzy_pid", "fuzzy_pid"),
-                            initial_ram_height_m=START_RAM_HEIGHT_M, sample_rate_hz=sample_rate_hz,
-                            bag_path=bag_path, plant_overrides=plant, planner_overrides=planner,
-                            manipulator_overrides=manipulator_overrides)
-        operator = CellOperator(context=context)
-        listener = _JobListener(operator)
-        strike = operator.create_client(Trigger, Services.STRIKE)
-        nodes.append(operator)
-        for node in nodes:
-            executor.add_node(node)
-        if not spin_until(executor, lambda: operator.arm_client.service_is_ready() and strike.service_is_ready(),
-                          30.0):
+    def _bring_up(self) -> None:
+        op = self.operator
+        if not self.spin_until(lambda: op.arm_client.service_is_ready() and self.strike.service_is_ready(), 30.0):
             raise RuntimeError("controller arm or planner strike service did not appear")
-        if not spin_until(executor, lambda: operator.last_sample_time_s >= 0.0 and listener.bars, 30.0):
+        if not self.spin_until(lambda: op.last_sample_time_s >= 0.0 and self.listener.bars, 30.0):
             raise RuntimeError("no controller status or no bar from plant_sim")
-        run.initial = listener.bars[0]
-        future = operator.arm_client.call_async(SetBool.Request(data=True))
-        if not spin_until(executor, future.done, 30.0) or not future.result().success:
+        future = op.arm_client.call_async(SetBool.Request(data=True))
+        if not self.spin_until(future.done, 30.0) or not future.result().success:
             raise RuntimeError("controller refused to arm")
+
+    def spin_until(self, condition, timeout_s: float) -> bool:
+        return spin_until(self.executor, condition, timeout_s)
+
+    @property
+    def sample_time_s(self) -> float:
+        return self.operator.last_sample_time_s
+
+    def start(self, timeout_s: float = 30.0) -> float:
+        """Ask for the job (the planner sees the armed controller a sample later); returns
+        the sample time it started at."""
         deadline = time.perf_counter() + timeout_s
         message = ""
         while time.perf_counter() < deadline:
-            future = strike.call_async(Trigger.Request())
-            if not spin_until(executor, future.done, 30.0):
+            future = self.strike.call_async(Trigger.Request())
+            if not self.spin_until(future.done, 30.0):
                 raise RuntimeError("no answer from the planner's strike service")
             if future.result().success:
-                break
+                return self.sample_time_s
             message = future.result().message
-            spin_until(executor, lambda: False, 0.05)
-        else:
-            raise RuntimeError(f"draw out refused: {message}")
-        start_s = operator.last_sample_time_s
-        reported = [0]
+            self.spin_until(lambda: False, 0.05)
+        raise RuntimeError(f"draw out refused: {message}")
 
-        def done() -> bool:
-            if progress is not None and listener.blow_count >= reported[0] + 10:
-                reported[0] = listener.blow_count
-                progress(f"  draw out: {listener.blow_count} blows, sim {operator.last_sample_time_s - start_s:.1f} s")
-            return bool(listener.outcome)
+    def set_parameters(self, node_name: str, **values) -> None:
+        from rclpy.parameter import Parameter
 
-        if not spin_until(executor, done, max(deadline - time.perf_counter(), 1.0)):
-            raise RuntimeError(f"draw out did not end in {timeout_s:.0f} s wall ({listener.blow_count} blows)")
-        run.job_time_s = operator.last_sample_time_s - start_s
-        spin_until(executor, lambda: False, 0.2)  # the last bar profile and diagnostics
-        run.outcome = listener.outcome
-        run.blows = listener.blow_count
-        run.final = listener.bars[-1]
-        run.passes = [b for b in (listener.bar_before(t) for t in listener.rotation_changes) if b is not None]
-        run.passes.append(run.final)
-        run.planner_counters = listener.counters
-        run.wall_s = time.perf_counter() - wall
-        return run
-    finally:
-        close_nodes(executor, nodes)
-        executor.shutdown()
+        results = self.nodes[node_name].set_parameters([Parameter(k, value=v) for k, v in values.items()])
+        if not all(r.successful for r in results):
+            raise RuntimeError(f"{node_name} refused {values}: {[r.reason for r in results]}")
+
+    def close(self) -> None:
+        close_nodes(self.executor, self.node_list)
+        self.executor.shutdown()
+
+
+def run_draw_out(bag_path: Path | None, sample_rate_hz: float = 250.0, timeout_s: float = 240.0,
+                 planner_overrides: dict | None = None, manipulator_overrides: dict | None = None,
+                 bar: dict | None = None, progress=None) -> DrawOutRun:
+    with private_context() as context:
+        cell = DrawOutCell(context, bag_path, sample_rate_hz, planner_overrides, manipulator_overrides, bar)
+        try:
+            return _job(cell, timeout_s, progress)
+        finally:
+            cell.close()
+
+
+def _job(cell: DrawOutCell, timeout_s: float, progress) -> DrawOutRun:
+    run = DrawOutRun(bar=cell.bar, target_a_m=cell.targets[0], target_b_m=cell.targets[1])
+    wall = time.perf_counter()
+    listener = cell.listener
+    run.initial = listener.bars[0]
+    start_s = cell.start()
+    deadline = time.perf_counter() + timeout_s
+    reported = [0]
+
+    def done() -> bool:
+        if progress is not None and listener.blow_count >= reported[0] + 10:
+            reported[0] = listener.blow_count
+            progress(f"  draw out: {listener.blow_count} blows, {cell.sample_time_s - start_s:.1f} s simulated")
+        return bool(listener.outcome)
+
+    if not cell.spin_until(done, max(deadline - time.perf_counter(), 1.0)):
+        raise RuntimeError(f"draw out did not end in {timeout_s:.0f} s wall ({listener.blow_count} blows)")
+    run.job_time_s = cell.sample_time_s - start_s
+    cell.spin_until(lambda: False, 0.2)  # the last bar profile and diagnostics
+    run.outcome = listener.outcome
+    run.blows = listener.blow_count
+    run.final = listener.bars[-1]
+    run.passes = [b for b in (listener.bar_before(t) for t in listener.rotation_changes) if b is not None]
+    run.passes.append(run.final)
+    run.planner_counters = listener.counters
+    run.held = list(cell.held)
+    run.wall_s = time.perf_counter() - wall
+    return run
 
 
 def draw_out_figure(run: DrawOutRun, path) -> None:
@@ -229,9 +278,11 @@ def draw_out_figure(run: DrawOutRun, path) -> None:
     cmap = plt.get_cmap("viridis")
     for k, (label, p) in enumerate(profiles):
         colour = cmap(k / max(len(profiles) - 1, 1))
-        x = [1e3 * c for c in p.centre_m]
-        ax_a.step(x, [1e3 * a for a in p.a_m], where="mid", color=colour, lw=1.1, label=label)
-        ax_b.step(x, [1e3 * b for b in p.b_m], where="mid", color=colour, lw=1.1, label=label)
+        edges = [1e3 * (p.centre_m[0] - 0.5 * p.length_m[0])]
+        for length in p.length_m:
+            edges.append(edges[-1] + 1e3 * length)
+        ax_a.stairs([1e3 * a for a in p.a_m], edges, color=colour, lw=1.1, label=label)
+        ax_b.stairs([1e3 * b for b in p.b_m], edges, color=colour, lw=1.1, label=label)
     for ax, target, name in ((ax_a, run.target_a_m, "a (vertical at 0 deg)"), (ax_b, run.target_b_m, "b")):
         ax.axhspan(1e3 * target - 1.0, 1e3 * target + 1.0, color="tab:red", alpha=0.15, lw=0)
         ax.set_ylabel(f"side {name} (mm)")

@@ -17,6 +17,7 @@ import sys
 import time
 from pathlib import Path
 
+from . import faults_manipulator as manip
 from . import faults_processes as proc
 from . import faults_signals as sig
 from .faults_core import (Scenario, campaign_summary, progress_line, run_scenario, table_markdown,
@@ -137,6 +138,16 @@ SCENARIOS = (
              "cell's controller stays armed with no writer conflict",
              "a second node of a name already on the graph is refused before it can publish",
              proc.second_controller_same_name, P),
+    Scenario("manipulator_silent_mid_job", "manipulator",
+             "the manipulator stops reporting for 6 s mid draw-out: no strike after the one under way, the planner "
+             "holds the strike and says why (stopped reporting), and strikes again once it reports",
+             "a strike needs a fresh permit: a silent manipulator gets no blow, and the job resumes by itself",
+             manip.manipulator_silent_mid_job, L),
+    Scenario("manipulator_moves_during_strike", "manipulator",
+             "injected: the carriage creeps at 10 mm/s whenever the interlock leaves clear; the bag's checker counts "
+             "the strikes it moved during, plant_sim counts the bar moving under the die, and the hammer returns clear",
+             "a manipulator that moves when told not to is caught from the record, not from the planner's word",
+             manip.manipulator_moves_during_strike, L),
     Scenario("second_valve_writer", "operator",
              "a second controller under another name (/controller_b) while the cell holds at 0.6 m: plant_sim "
              "names both writers and drives the safe current within 500 ms of the intruder appearing; the cell's "

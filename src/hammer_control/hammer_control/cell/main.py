@@ -44,6 +44,8 @@ def _add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     parser.add_argument("--no-planner-evaluation", action="store_true",
                         help="skip the planner's closed-loop energy evaluation")
+    parser.add_argument("--no-draw-out", action="store_true",
+                        help="skip the draw-out job with the manipulator (draw_out.json, draw_out.png)")
     parser.add_argument("--sample-rate-hz", type=float, default=250.0, choices=(250.0, 1000.0))
 
 
@@ -62,7 +64,8 @@ def main(argv=None) -> int:
     return run_suite(experiments=args.experiments, controllers=args.controllers,
                        results_dir=args.results_dir, record_bags=not args.no_bag,
                        figures=not args.no_figures, sample_rate_hz=args.sample_rate_hz,
-                       planner_evaluation=not args.no_planner_evaluation)
+                       planner_evaluation=not args.no_planner_evaluation,
+                       draw_out=not args.no_draw_out)
 
 
 if __name__ == "__main__":

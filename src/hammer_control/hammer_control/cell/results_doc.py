@@ -16,6 +16,7 @@ from .report import markdown_table, read_csv
 
 FIGURES = ("step.png", "constant.png", "fast.png", "summary.png")
 BLOWS_FIGURE = "blows.png"
+DRAW_OUT_FIGURE = "draw_out.png"
 COMPARED = ("tc", "pid_paper", "pid_tuned")
 
 
@@ -118,6 +119,32 @@ def render(results: Path, figure_dir_rel: str) -> str:
                 "(blows 4 on, after three learning blows)", ""]
         if (results / BLOWS_FIGURE).exists():
             out += [f"![{BLOWS_FIGURE}]({figure_dir_rel}/{BLOWS_FIGURE})", ""]
+    draw_out = results / "draw_out.json"
+    if draw_out.exists():
+        d = json.loads(draw_out.read_text())
+        check = d["interlock_check"]
+        out += ["## Drawing out a bar with the manipulator", "",
+                "The planner's program `draw_out` through the whole graph in lockstep (plant_sim holding a "
+                "bar of sections, manipulator_sim, sensor_driver, controller, planner, recorder; "
+                "`cell/draw_out.py`): a "
+                f"{d['start_section_mm'][0]:.0f} x {d['start_section_mm'][1]:.0f} mm bar, "
+                f"{d['start_length_mm']:.0f} mm long, drawn to {d['target_section_mm'][0]:.0f} x "
+                f"{d['target_section_mm'][1]:.0f} mm (laboratory scale, docs/PLANNER.md says why). The bar "
+                "and the blow count are the plant's (`/hammer/plant/bar`, `/hammer/plant/pressures`); the "
+                "interlock violations are counted from the run's bag by `hammer_control.cell.interlock_check`, "
+                "not by the planner:", "",
+                f"- job time **{d['job_time_s']:.1f} s** (simulated), **{d['blows']} blows** in "
+                f"{d['passes']} passes, **{d['blows_per_min']:.1f} blows/min**",
+                f"- largest section error **{d['max_section_error_mm']:.2f} mm** (side a "
+                f"{d['section_error_a_mm']:.2f} mm, side b {d['section_error_b_mm']:.2f} mm; target +-1 mm); "
+                f"length {d['start_length_mm']:.0f} -> {d['final_length_mm']:.0f} mm; volume change "
+                f"{d['volume_change_pct']:+.4f} %",
+                f"- interlock violations from the bag: **{d['interlock_violations']}** of {check['strikes']} "
+                f"strikes (no fresh permit: {check['no_fresh_permit']}, manipulator moved during a strike: "
+                f"{check['moved_during_strike']}; permit timeout {check['permit_timeout_s']:g} s)",
+                f"- wall time of the job, bag check included: {d['wall_s']:.0f} s", ""]
+        if (results / DRAW_OUT_FIGURE).exists():
+            out += [f"![{DRAW_OUT_FIGURE}]({figure_dir_rel}/{DRAW_OUT_FIGURE})", ""]
     if planner.exists():
         report = json.loads(planner.read_text())
         out += ["## Blow energy (planner)", "",
@@ -152,7 +179,7 @@ def main(argv=None) -> int:
         return 2
     fig_dir = args.doc.parent / "img" / "results"
     fig_dir.mkdir(parents=True, exist_ok=True)
-    for fig in FIGURES + (BLOWS_FIGURE,):
+    for fig in FIGURES + (BLOWS_FIGURE, DRAW_OUT_FIGURE):
         if (results / fig).exists():
             shutil.copyfile(results / fig, fig_dir / fig)
     args.doc.write_text(render(results, "img/results"))

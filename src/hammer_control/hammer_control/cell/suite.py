@@ -14,7 +14,7 @@ from .tune_pid import load_tuned_gains
 
 def run_suite(*, experiments, controllers, results_dir: Path, record_bags: bool = True,
                 figures: bool = True, sample_rate_hz: float = 250.0, planner_evaluation: bool = True,
-                progress=None) -> int:
+                draw_out: bool = True, progress=None) -> int:
     if progress is None:
         def progress(line: str) -> None:
             print(line, flush=True)
@@ -75,8 +75,41 @@ def run_suite(*, experiments, controllers, results_dir: Path, record_bags: bool 
         progress(f"planner: energy_mae_pct {report['energy_mae_pct']:.2f} % (target <= 3 %), "
                  f"pass_height_error_mm {report['pass_height_error_mm']:.3f} mm (target <= 1 mm)"
                  f" -> {out}/planner.json, planner.md")
+    if draw_out:
+        run_draw_out_job(out, record_bag=record_bags, figures=figures, sample_rate_hz=sample_rate_hz,
+                         progress=progress)
     progress(f"results: {out}/indices.csv, indices.md"
              + (", step.png, constant.png, fast.png, summary.png" if figures else "")
              + (", blows.json" + (", blows.png" if figures else "") if planner_evaluation else "")
+             + (", draw_out.json" + (", draw_out.png" if figures else "") if draw_out else "")
              + (", bags/" if record_bags else ""))
     return 0
+
+
+def run_draw_out_job(out: Path, *, record_bag: bool = True, figures: bool = True,
+                     sample_rate_hz: float = 250.0, progress=print) -> dict:
+    """The draw-out job through the graph; its interlock violations counted from its bag."""
+    import time
+
+    from .draw_out import draw_out_figure, run_draw_out
+    from .interlock_check import check_bag
+
+    progress("draw out: the planner's draw_out with manipulator_sim and a bar in plant_sim (lockstep) ...")
+    bag = out / "bags" / "draw_out"
+    bag.parent.mkdir(exist_ok=True)
+    wall = time.perf_counter()
+    run = run_draw_out(bag, sample_rate_hz=sample_rate_hz, progress=progress)
+    progress(f"draw out: job over ({run.outcome}); checking the interlock from the bag ...")
+    run.check = check_bag(bag)
+    summary = run.summary()
+    summary["wall_s"] = round(time.perf_counter() - wall, 1)
+    summary["violation_details"] = run.check["details"]
+    (out / "draw_out.json").write_text(json.dumps(summary, indent=2) + "\n")
+    if figures:
+        draw_out_figure(run, out / "draw_out.png")
+    if not record_bag:
+        import shutil
+
+        shutil.rmtree(bag, ignore_errors=True)
+    progress(run.line() + f" ({summary['wall_s']:.0f} s wall)")
+    return summary

@@ -34,7 +34,7 @@ THRESHOLD_CAP = 0.3  # the elastic threshold is never taken above this share of 
 class DrawOutSpec:
     start_a_m: float = 0.12
     start_b_m: float = 0.12
-    length_m: float = 0.30
+    length_m: float = 0.25
     target_a_m: float = 0.10
     target_b_m: float = 0.10
     tolerance_m: float = 0.001

@@ -11,8 +11,8 @@ import importlib
 import random
 
 from hammer_msgs_py import labelled, names
-from hammer_msgs_py.adapters import (HammerState, JoyInput, ReferenceTrajectory,
-                                     ValveCommand, _Labelled)
+from hammer_msgs_py.adapters import (BarProfile, HammerState, JoyInput, ManipulatorMove, ManipulatorState,
+                                     ReferenceTrajectory, ValveCommand, _Labelled)
 from hammer_msgs_py.contract import LABELLED_KINDS
 from hammer_msgs_py.errors import ContractError
 from hammer_msgs_py.names import ReferenceWindow
@@ -75,7 +75,27 @@ def _joy_example(rng, now_s):
                     tuple(rng.randint(0, 1) for _ in range(rng.choice((5, 8, 12)))))
 
 
+def _manipulator_state_example(rng, now_s):
+    return ManipulatorState(now_s, rng.uniform(0.0, 2.0), rng.uniform(-3.0, 3.0), rng.uniform(-0.02, 0.0),
+                            rng.uniform(-0.5, 0.5), rng.uniform(-3.0, 3.0))
+
+
+def _manipulator_move_example(rng, now_s):
+    n = rng.choice((0, 1, 1, 2))
+    return ManipulatorMove(tuple((1.0 + 2.0 * i, rng.uniform(0.0, 2.0), rng.choice((0.0, 1.5707963))) for i in range(n)))
+
+
+def _bar_example(rng, now_s):
+    n = rng.choice((1, 3, 10))
+    return BarProfile(now_s, rng.randint(0, 5), 0, rng.uniform(0.0, 0.01), tuple(0.01 * (i + 0.5) for i in range(n)),
+                      tuple(0.01 for _ in range(n)), tuple(rng.uniform(0.09, 0.12) for _ in range(n)),
+                      tuple(rng.uniform(0.09, 0.12) for _ in range(n)))
+
+
 EXAMPLES = {
+    ManipulatorState: _manipulator_state_example,
+    ManipulatorMove: _manipulator_move_example,
+    BarProfile: _bar_example,
     HammerState: _state_example,
     ReferenceTrajectory: _reference_example,
     JoyInput: _joy_example,

@@ -40,14 +40,20 @@ def node_factories(work_dir: Path, bag_path: Path):
     """(name, make(context)) of every node the cell runs, in start-up order."""
     from hammer_control.controller_node import ControllerNode
     from hammer_control.planner.planner_node import PlannerNode
+    from hammer_plant.manipulator_node import ManipulatorSimNode
     from hammer_plant.plant_node import PlantSimNode
+    from rclpy.parameter import Parameter
+
+    # plant_sim holds a bar (and so listens to the manipulator), as in the draw-out job.
+    bar = [Parameter("bar_length_m", value=0.25), Parameter("initial_workpiece_height_m", value=0.0)]
     from hammer_sensors.bag.player_node import BagPlayer
     from hammer_sensors.bag.recorder_node import BagRecorder
     from hammer_sensors.driver_node import SensorDriverNode
     from hammer_sensors.teleop_node import HandleTeleopNode
 
     return (
-        (Nodes.PLANT_SIM, lambda ctx: PlantSimNode(context=ctx)),
+        (Nodes.PLANT_SIM, lambda ctx: PlantSimNode(context=ctx, parameter_overrides=bar)),
+        (Nodes.MANIPULATOR_SIM, lambda ctx: ManipulatorSimNode(context=ctx, parameter_overrides=sim_time())),
         (Nodes.SENSOR_DRIVER, lambda ctx: SensorDriverNode(context=ctx, parameter_overrides=sim_time())),
         (Nodes.CONTROLLER, lambda ctx: ControllerNode(context=ctx, parameter_overrides=sim_time())),
         (Nodes.PLANNER, lambda ctx: PlannerNode(context=ctx, parameter_overrides=sim_time())),

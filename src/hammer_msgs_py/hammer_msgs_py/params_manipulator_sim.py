@@ -29,6 +29,6 @@ MANIPULATOR_SIM_PARAMS = register(Nodes.MANIPULATOR_SIM, (
     ParamSpec("fault_silent", False, "fault: publish neither state nor readiness (a manipulator that "
               "stopped reporting) while true"),
     ParamSpec("fault_creep_during_strike_mps", 0.0,
-              "fault: the carriage creeps at this speed, unasked, whenever the interlock's phase "
-              "leaves clear (0 = healthy)", "m/s", min=-0.5, max=0.5),
+              "fault: the carriage creeps at this speed, unasked, from when the interlock says the die "
+              "is on the workpiece until it says clear (0 = healthy)", "m/s", min=-0.5, max=0.5),
 ))

@@ -10,8 +10,8 @@ increasing) or beyond the limits (speed, acceleration, stroke), or that comes wh
 under way, is refused with the reason, counted on /diagnostics, and nothing moves; the node
 keeps running.  The tongs follow the bar's axis down while the die presses it (the plant's
 bar profile gives the drop).  Faults for the fault campaign: ``fault_silent`` (stops
-reporting), ``fault_creep_during_strike_mps`` (moves, unasked, whenever the interlock's phase
-leaves clear).
+reporting), ``fault_creep_during_strike_mps`` (moves, unasked, from when the interlock says
+the die is on the workpiece until it says clear).
 """
 from __future__ import annotations
 
@@ -104,7 +104,7 @@ class ManipulatorSimNode(Node):
             return
         self.phase = status.phase_name
         creep = float(self.values["fault_creep_during_strike_mps"])
-        if creep and self.phase != "clear" and not self._creeping:
+        if creep and self.phase == "on_workpiece" and not self._creeping:
             self._creeping = True
             self.report.count("creeps_injected")
             self.model.inject_drift(self._now_s(), creep)

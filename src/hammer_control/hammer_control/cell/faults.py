@@ -144,7 +144,7 @@ SCENARIOS = (
              "a strike needs a fresh permit: a silent manipulator gets no blow, and the job resumes by itself",
              manip.manipulator_silent_mid_job, L),
     Scenario("manipulator_moves_during_strike", "manipulator",
-             "injected: the carriage creeps at 10 mm/s whenever the interlock leaves clear; the bag's checker counts "
+             "injected: the carriage creeps at 10 mm/s while the interlock says the die is on the bar; the bag's checker counts "
              "the strikes it moved during, plant_sim counts the bar moving under the die, and the hammer returns clear",
              "a manipulator that moves when told not to is caught from the record, not from the planner's word",
              manip.manipulator_moves_during_strike, L),

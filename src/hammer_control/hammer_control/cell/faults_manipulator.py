@@ -67,7 +67,7 @@ def manipulator_moves_during_strike() -> Outcome:
         check = check_bag(bag)
         checks = {"strikes landed": struck, "counted from the bag": check["moved_during_strike"] >= 1,
                   "the plant saw the bar move under the die": under_die >= 1, "hammer returns clear": clear}
-        measured = (f"creep 10 mm/s whenever the interlock left clear: {check['moved_during_strike']} of "
+        measured = (f"creep 10 mm/s while the die was on the bar: {check['moved_during_strike']} of "
                     f"{check['strikes']} strikes counted as moved from the bag; plant moves_under_die {under_die}; "
                     f"hammer clear after: {clear}")
         return Outcome(measured, checks, None, [], {"bag.moved_during_strike": check["moved_during_strike"],

@@ -8,8 +8,9 @@ impact with the ram not falling).  A strike is a violation when
 * **no fresh permit**: the newest manipulator readiness (``/hammer/manipulator/ready``) stamped
   at or before the strike's start says not ready, or is older than the permit timeout;
 * **moved**: a manipulator state (``/hammer/manipulator/state``) stamped between the strike's
-  start and ``CONTACT_WINDOW_S`` after the impact shows a speed above the stillness bands, or a
-  pose away from the one at the strike's start.
+  start and the ram leaving the bar (the first truth sample after the impact ``LEFT_BAR_M``
+  above the impact height, at the latest ``MAX_CONTACT_S`` after it) shows a speed above the
+  stillness bands, or a pose away from the one at the strike's start.
 
 ``python -m hammer_control.cell.interlock_check BAG`` prints the count and each violation.
 """
@@ -27,7 +28,8 @@ from hammer_msgs_py.errors import ContractError
 from hammer_msgs_py.params_planner import PLANNER_PARAMS
 
 PERMIT_TIMEOUT_S = next(p.default for p in PLANNER_PARAMS if p.name == "permit_timeout_s")
-CONTACT_WINDOW_S = 0.1
+LEFT_BAR_M = 0.005
+MAX_CONTACT_S = 2.0
 FALLING_MPS = -0.05  # the ram falls faster than this during a strike
 STILL_MPS = 0.002
 STILL_RADPS = 0.0035
@@ -88,8 +90,16 @@ def check(truth, impacts, states, ready, permit_timeout_s: float = PERMIT_TIMEOU
             no_permit += 1
             details.append({"impact_s": round(impact, 4), "strike_start_s": round(start, 4), "violation": "no fresh permit",
                             "why": reason})
+        m = bisect.bisect_right(times, impact)
+        impact_height = truth[m - 1][1] if m > 0 else 0.0
+        end = impact + MAX_CONTACT_S
+        while m < len(truth) and truth[m][0] < end:
+            if truth[m][1] > impact_height + LEFT_BAR_M:
+                end = truth[m][0]
+                break
+            m += 1
         j0 = bisect.bisect_right(state_stamps, start) - 1
-        j1 = bisect.bisect_right(state_stamps, impact + CONTACT_WINDOW_S)
+        j1 = bisect.bisect_right(state_stamps, end)
         window = states[max(j0, 0):j1]
         if window:
             ref = window[0]

@@ -114,6 +114,16 @@ class DrawOutJob:
             if self.bite is not None and self._in_position(self.bite) and self.permit.permitted(now_s):
                 self.state = self.DUE
                 self.strike_due_s = max(self.strike_due_s, now_s)
+            elif now_s >= self.strike_due_s:
+                # The strike is due and the manipulator is not there, or not saying so: held.
+                reason = self.permit.refusal(now_s)
+                if reason is None:
+                    # Ready, but not at the bite (its move was refused, or it went elsewhere).
+                    reason = "the manipulator is not at the bite it was sent to: sent there again"
+                    self.held.hold(now_s, reason)
+                    return Action(move=self._plan_move(now_s, self.bite), held=reason)
+                new = self.held.hold(now_s, reason)
+                return Action(held=reason if new else "")
             else:
                 return Action()
         if self.state != self.DUE:
@@ -122,7 +132,12 @@ class DrawOutJob:
             return Action()
         reason = self.permit.refusal(now_s)
         if reason is None and not self._in_position(self.bite):
-            reason = "the manipulator is not at the bite it was sent to"
+            # Ready, but somewhere else (it moved when it should not have): held, and sent
+            # back to the bite.
+            reason = "the manipulator is not at the bite it was sent to: sent there again"
+            self.held.hold(now_s, reason)
+            self.state = self.MOVING
+            return Action(move=self._plan_move(now_s, self.bite), held=reason)
         if reason is not None:
             new = self.held.hold(now_s, reason)
             return Action(held=reason if new else "")

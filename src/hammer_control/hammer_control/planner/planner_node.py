@@ -326,6 +326,8 @@ class PlannerNode(Node):
             self._held_pub.publish(String(data=action.held))
         if action.move is not None:
             m = action.move
+            # The manipulator hears "clear, may move" before the move itself.
+            self._publish_interlock(now, force=True)
             try:
                 self._move_pub.publish(ManipulatorMove(((m.duration_s, m.travel_m, m.rotation_rad),)).to_msg())
                 self.report.count("manipulator_moves")

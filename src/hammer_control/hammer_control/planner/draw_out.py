@@ -203,7 +203,13 @@ class DrawOut:
         self.ineffective = 0
         self._accepted = []
         if self.idle_passes >= 2:
-            self._finish(f"two passes in a row found nothing above the target; {self._error_text()}")
+            ea, eb = self.errors_m()
+            if max(ea, eb) <= self.spec.tolerance_m:
+                self._finish(f"every section within {self.spec.tolerance_m * 1e3:g} mm of the target, "
+                             f"none above it by more than {self.spec.working_tolerance_m * 1e3:g} mm "
+                             f"(estimate: {self._error_text()})")
+            else:
+                self._finish(f"two passes in a row found nothing above the target; {self._error_text()}")
         elif self.pass_index >= self.spec.max_passes:
             self._finish(f"stopped after {self.spec.max_passes} passes ({self._error_text()})")
 

@@ -54,7 +54,8 @@ def test_the_graph_sample_covers_every_live_input_topic(small_run):
     graph = {name: s for name, s in small_run["targets"].items() if name.startswith("graph:")}
     assert set(graph) == {f"graph:{t}" for t in ("/hammer/adc", "/hammer/state", "/hammer/reference",
                                                    "/hammer/servo_valve/command",
-                                                   "/hammer/controller/status", "/joy")}
+                                                   "/hammer/controller/status", "/joy",
+                                                   "/hammer/manipulator/state", "/hammer/manipulator/ready")}
     assert all(s["refused"] == s["tried"] > 0 for s in graph.values())
 
 

@@ -81,7 +81,7 @@ def _manipulator_state_example(rng, now_s):
 
 
 def _manipulator_move_example(rng, now_s):
-    n = rng.choice((0, 1, 1, 2))
+    n = rng.choice((2, 3))
     return ManipulatorMove(tuple((1.0 + 2.0 * i, rng.uniform(0.0, 2.0), rng.choice((0.0, 1.5707963))) for i in range(n)))
 
 

@@ -144,3 +144,25 @@ def test_results_doc_shows_the_continuous_blows_and_the_blow_rate_table(tmp_path
     assert "requested **99.3/min**, achieved **98.9/min**" in text
     assert "![blows.png](img/results/blows.png)" in text
     assert "| 80 | 99.3 | >= 80 | 98.9 (-0.4 %) | 0.99 | 0.87 | 145.3 | 0.68 | 112.6 | 0.88 |" in text
+
+
+def test_results_doc_shows_the_draw_out_job_from_its_json(tmp_path):
+    import json
+
+    from hammer_control.cell.report import write_csv
+    from hammer_control.cell.results_doc import render
+
+    write_csv([], tmp_path / "indices.csv")
+    (tmp_path / "draw_out.json").write_text(json.dumps({
+        "job_time_s": 142.8, "blows": 47, "blows_per_min": 19.75, "max_section_error_mm": 0.573,
+        "section_error_a_mm": 0.437, "section_error_b_mm": 0.573, "interlock_violations": 0,
+        "interlock_check": {"strikes": 47, "no_fresh_permit": 0, "moved_during_strike": 0, "violations": 0,
+                            "permit_timeout_s": 0.5},
+        "volume_change_pct": 0.0, "passes": 8, "start_section_mm": [120.0, 120.0], "start_length_mm": 250.0,
+        "target_section_mm": [100.0, 100.0], "final_length_mm": 359.4, "wall_s": 56.0}))
+    (tmp_path / "draw_out.png").write_bytes(b"")
+    text = render(tmp_path, "img/results")
+    assert "**47 blows** in 8 passes" in text
+    assert "largest section error **0.57 mm**" in text
+    assert "interlock violations from the bag: **0** of 47 strikes" in text
+    assert "![draw_out.png](img/results/draw_out.png)" in text

@@ -14,7 +14,9 @@ from .tune_pid import load_tuned_gains
 
 def run_suite(*, experiments, controllers, results_dir: Path, record_bags: bool = True,
                 figures: bool = True, sample_rate_hz: float = 250.0, planner_evaluation: bool = True,
-                draw_out: bool = True, progress=None) -> int:
+                draw_out: bool | None = None, progress=None) -> int:
+    if draw_out is None:  # the draw-out job is part of the planner's evaluation unless asked
+        draw_out = planner_evaluation
     if progress is None:
         def progress(line: str) -> None:
             print(line, flush=True)

@@ -162,3 +162,25 @@ def test_a_stale_permit_after_the_strike_has_begun_lets_the_blow_land_and_holds_
 def test_impossible_requests_are_refused(field, value):
     with pytest.raises(RequestRefused):
         DrawOutSpec(**{field: value}).validate()
+
+
+def test_a_pass_schedule_file_can_hold_a_draw_out_job(tmp_path):
+    from pathlib import Path
+
+    from hammer_control.planner.pass_schedule import load_pass_schedule, parse_pass_schedule
+    from hammer_control.planner.settings import draw_out_spec, draw_out_values
+    from hammer_msgs_py.params_planner import PLANNER_PARAMS
+
+    example = Path(__file__).resolve().parents[1] / "config" / "pass_schedule_draw_out.yaml"
+    schedule = load_pass_schedule(example)
+    assert schedule.draw_out["bar_target_height_m"] == 0.10 and not schedule.passes
+    values = {p.name: p.default for p in PLANNER_PARAMS}
+    values.update(program="pass_schedule", pass_schedule_file=str(example))
+    job = draw_out_values(values)
+    assert draw_out_spec(job).target_a_m == 0.10
+    base = {"kind": "hammer_pass_schedule", "version": 1}
+    for bad in ({"draw_out": {"bar_height_m": "x"}}, {"draw_out": {"colour": 1.0}}, {"draw_out": {}},
+                {"draw_out": {"bar_height_m": math.nan}},
+                {"draw_out": {"bar_height_m": 0.1}, "workpiece_height_m": 0.18}):
+        with pytest.raises(RequestRefused):
+            parse_pass_schedule({**base, **bad})

@@ -7,6 +7,14 @@
       - {target_height_m: 0.165, min_energy_j: 1500, max_energy_j: 25000, tolerance_m: 0.001}
       - {target_height_m: 0.150, max_energy_j: 12000}
 
+Or a draw-out job with the manipulator (docs/PLANNER.md, "Drawing out"), the bar and its
+target instead of the passes:
+
+    kind: hammer_pass_schedule
+    version: 1
+    draw_out: {bar_height_m: 0.12, bar_width_m: 0.12, bar_length_m: 0.25,
+               bar_target_height_m: 0.10, bar_target_width_m: 0.10, bar_tolerance_m: 0.001}
+
 Geometry is checked here (each target above the anvil and below the previous height);
 whether the energies fit the machine is checked by the program against the model.
 """
@@ -24,6 +32,9 @@ from .programs import PassSpec
 FILE_KIND = "hammer_pass_schedule"
 FILE_VERSION = 1
 PASS_KEYS = {"target_height_m", "min_energy_j", "max_energy_j", "tolerance_m"}
+# A draw-out entry sets these planner parameters (the rest keep the node's values).
+DRAW_OUT_KEYS = ("bar_height_m", "bar_width_m", "bar_length_m", "bar_target_height_m", "bar_target_width_m",
+                 "bar_tolerance_m", "die_width_m", "max_reduction_fraction")
 MAX_PASSES = 100
 
 
@@ -31,6 +42,22 @@ MAX_PASSES = 100
 class PassScheduleFile:
     workpiece_height_m: float
     passes: tuple[PassSpec, ...]
+    draw_out: dict | None = None  # a draw-out job's bar and target instead of passes
+
+
+def _parse_draw_out(entry: object, source: str) -> dict:
+    where = f"{source}.draw_out"
+    if not isinstance(entry, dict) or not entry:
+        raise RequestRefused(where, entry, "must be a non-empty mapping")
+    extra = sorted(set(entry) - set(DRAW_OUT_KEYS))
+    if extra:
+        raise RequestRefused(where, extra, f"unknown key(s); expected some of {list(DRAW_OUT_KEYS)}")
+    out = {}
+    for key, value in entry.items():
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise RequestRefused(f"{where}.{key}", value, "must be a number")
+        out[key] = require_range(f"{where}.{key}", float(value), 1e-4, 5.0)
+    return out
 
 
 def parse_pass_schedule(document: object, source: str = "pass_schedule") -> PassScheduleFile:
@@ -40,9 +67,14 @@ def parse_pass_schedule(document: object, source: str = "pass_schedule") -> Pass
         raise RequestRefused(f"{source}.kind", document.get("kind"), f"expected {FILE_KIND!r}")
     if document.get("version") != FILE_VERSION:
         raise RequestRefused(f"{source}.version", document.get("version"), f"expected {FILE_VERSION}")
-    unknown = sorted(set(document) - {"kind", "version", "workpiece_height_m", "passes"})
+    unknown = sorted(set(document) - {"kind", "version", "workpiece_height_m", "passes", "draw_out"})
     if unknown:
         raise RequestRefused(source, unknown, "unknown key(s)")
+    if "draw_out" in document:
+        others = sorted(set(document) & {"workpiece_height_m", "passes"})
+        if others:
+            raise RequestRefused(source, others, "a draw_out schedule has no workpiece_height_m or passes")
+        return PassScheduleFile(0.0, (), _parse_draw_out(document["draw_out"], source))
     height = require_range(f"{source}.workpiece_height_m", document.get("workpiece_height_m"), 1e-3, 1.0)
     passes = document.get("passes")
     if not isinstance(passes, list) or not passes:

@@ -49,7 +49,7 @@ from .energy_model import EnergyModelParams
 from .errors import RequestRefused
 from .learning import EnergyLearner, LiftOffsetLearner
 from .programs import BlowProgram, ProgramEvent, SingleBlow, StateSample
-from .settings import build_program, check_request, draw_out_spec, planner_config
+from .settings import build_program, check_request, draw_out_spec, draw_out_values, planner_config
 
 _COUNTERS = ("states", "states_refused", "strikes_accepted", "requests_refused", "blows",
              "references_published", "missed_blows", "strike_delays", "late_strikes", "stops",
@@ -364,7 +364,7 @@ class PlannerNode(Node):
         self._publish_interlock(now, force=True)
         self.publish_diagnostics()
 
-    def _start_job(self) -> tuple[bool, str]:
+    def _start_job(self, values: dict) -> tuple[bool, str]:
         if self.running or self.job is not None:
             return False, self._refuse("requests_refused", "refused: a program is running; stop it first")
         if self.last_sample is None:
@@ -373,11 +373,11 @@ class PlannerNode(Node):
         if reason is not None:
             return False, self._refuse("requests_refused", f"refused: {reason}")
         try:
-            spec = draw_out_spec(self.values)
+            spec = draw_out_spec(values)
         except RequestRefused as refusal:
             return False, self._refuse("requests_refused",
                                        f"refused: {refusal.field}={refusal.value!r}: {refusal.reason}")
-        v = self.values
+        v = values
         draw = DrawOut(spec, self.config.max_energy_j, self.config.min_energy_j)
         self.job = DrawOutJob(draw, self.permit,
                               AxisPlan(v["manipulator_travel_speed_mps"], v["manipulator_travel_accel_mps2"]),
@@ -433,8 +433,15 @@ class PlannerNode(Node):
         return True, f"started {self.values['program']}"
 
     def _on_strike(self, request, response):
-        if self.values["program"] == "draw_out":
-            response.success, response.message = self._start_job()
+        try:
+            job = draw_out_values(self.values)
+        except RequestRefused as refusal:
+            response.success = False
+            response.message = self._refuse("requests_refused",
+                                            f"refused: {refusal.field}={refusal.value!r}: {refusal.reason}")
+            return response
+        if job is not None:
+            response.success, response.message = self._start_job(job)
             self.publish_diagnostics()
             return response
         try:

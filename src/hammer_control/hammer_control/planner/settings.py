@@ -54,6 +54,8 @@ def build_policy(values: Mapping[str, Any]) -> tuple[EnergyPolicy, float]:
         if not path:
             raise RequestRefused("pass_schedule_file", path, "program pass_schedule needs a file")
         schedule = load_pass_schedule(path)
+        if schedule.draw_out is not None:
+            raise RequestRefused("pass_schedule_file", path, "holds a draw-out job, not passes")
         return PassSchedule(schedule.passes, deformation), schedule.workpiece_height_m
     raise RequestRefused("program", program, "unknown program")
 
@@ -69,10 +71,23 @@ def draw_out_spec(values: Mapping[str, Any]) -> DrawOutSpec:
                        resistance_j_per_m3=float(values["resistance_j_per_m3"])).validate()
 
 
+def draw_out_values(values: Mapping[str, Any]) -> dict | None:
+    """The parameters of the draw-out job the request describes: program draw_out, or a pass
+    schedule file with a draw_out entry (its values over the node's); None for other requests."""
+    if values["program"] == "draw_out":
+        return dict(values)
+    if values["program"] == "pass_schedule" and values["pass_schedule_file"]:
+        schedule = load_pass_schedule(values["pass_schedule_file"])
+        if schedule.draw_out is not None:
+            return {**values, **schedule.draw_out}
+    return None
+
+
 def check_request(values: Mapping[str, Any], config: PlannerConfig) -> None:
     """RequestRefused if the configured request is impossible (before any ram position)."""
-    if values["program"] == "draw_out":
-        spec = draw_out_spec(values)
+    job = draw_out_values(values)
+    if job is not None:
+        spec = draw_out_spec(job)
         top = max(spec.start_a_m, spec.start_b_m)
         if top >= config.strike.max_lift_height_m - config.strike.min_drop_m:
             raise RequestRefused("bar_height_m", spec.start_a_m,

@@ -135,8 +135,8 @@ def test_a_permit_going_stale_mid_cycle_holds_the_next_strike():
     job.cycle_ended(t + 0.7, None, 0.0)
     # ... and the strike is held until a fresh permit comes.
     held = job.idle(t + 0.8)
-    assert held.strike is None and "stopped reporting" in held.held
-    assert job.held.count == 2
+    assert held.strike is None and "stopped reporting" in job.held.last_reason
+    assert job.held.count == 1  # the same strike, still held
     job.permit.observe(interlock.Readiness(t + 0.9, True, True))
     assert job.idle(t + 0.9).strike is not None
 

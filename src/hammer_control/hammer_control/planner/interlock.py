@@ -96,8 +96,9 @@ class HeldStrikes:
     keep: int = 200
 
     def hold(self, now_s: float, reason: str) -> bool:
-        """Record a hold; True when it is a new one (not the same hold going on)."""
-        new = not self.holding or reason != self.last_reason
+        """Record a hold; True when it is a new one (not the same strike still held: its
+        reason may change while it lasts, e.g. the readiness's age)."""
+        new = not self.holding
         self.holding, self.last_reason = True, reason
         if new:
             self.count += 1

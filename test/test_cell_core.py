@@ -162,7 +162,7 @@ def test_results_doc_shows_the_draw_out_job_from_its_json(tmp_path):
         "target_section_mm": [100.0, 100.0], "final_length_mm": 359.4, "wall_s": 56.0}))
     (tmp_path / "draw_out.png").write_bytes(b"")
     text = render(tmp_path, "img/results")
-    assert "**47 blows** in 8 passes" in text
+    assert "**47 blows** in 8 passes" in text and "**19.8 blows/min**" in text
     assert "largest section error **0.57 mm**" in text
     assert "interlock violations from the bag: **0** of 47 strikes" in text
     assert "![draw_out.png](img/results/draw_out.png)" in text

@@ -7,6 +7,7 @@ import math
 
 import pytest
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Empty
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
@@ -62,6 +63,12 @@ def test_a_silent_manipulator_gets_no_strike_the_planner_says_why_and_resumes():
             assert any("stopped reporting" in reason or "no readiness" in reason for reason in cell.held)
             planner = cell.nodes[Nodes.PLANNER]
             assert planner.report.counters["strikes_held"] >= 1
+            # The handle's strike button is no way round the permit while the job runs.
+            refused = planner.report.counters["requests_refused"]
+            planner._on_blow_request(Empty())
+            assert planner.report.counters["requests_refused"] == refused + 1 and planner.program is None
+            cell.spin_until(lambda: cell.sample_time_s > silent_from + 7.0, 60.0)
+            assert _blows(cell) == blows_held
             cell.set_parameters(Nodes.MANIPULATOR_SIM, fault_silent=False)
             assert cell.spin_until(lambda: _blows(cell) > blows_held, 60.0), "no strike after the manipulator came back"
         finally:

@@ -74,7 +74,7 @@ TOPICS: tuple[TopicSpec, ...] = (
               "planner (draw_out), or any one node", "manipulator_sim (or a real manipulator)",
               ManipulatorMove),
     TopicSpec(Topics.PLANT_BAR, "std_msgs/msg/Float64MultiArray", "reference",
-              "2-D: sections x (centre_m, length_m, a_m, b_m) after a header (see below)",
+              "2-D: sections x (centre_m, length_m, a_m, b_m) after a header (see BarProfile)",
               "plant_sim (with a bar)", "manipulator_sim (its compliance), evaluation only", BarProfile),
     TopicSpec(Topics.JOY, "sensor_msgs/msg/Joy", "joy", "axes [-1, 1], buttons 0/1",
               "a joystick or handle driver", "handle_teleop", JoyInput),

@@ -43,8 +43,8 @@ def interlock_section() -> str:
 
 The hammer side (`{t.INTERLOCK}`, the planner): the cycle phase (clear / striking / on the
 workpiece / returning), whether the workpiece may move now (only while clear), and while it
-may, the time until the next strike is due; sent on every phase change and every
-{period:g} s of sample clock. The manipulator side (`{t.MANIPULATOR_READY}`): in position and
+may, the time until the next strike is due; sent while a draw-out job runs, on every phase
+change and every {period:g} s of sample clock. The manipulator side (`{t.MANIPULATOR_READY}`): in position and
 still, stamped with its clock. **Permit**: the planner commands a strike (sends a blow
 cycle's reference) only while the newest readiness says ready and is at most
 `permit_timeout_s` = {timeout:g} s older than the state sample the strike is commanded on
@@ -105,6 +105,12 @@ def render() -> str:
         for label, (low, high) in kind.LIMITS.items():
             out.append(f"| `{label}` | [{low}, {high}] |")
         out.append("")
+    from .adapters import BAR_FIELDS, BAR_HEADER
+    out.append(f"### BarProfile (`{names.Topics.PLANT_BAR}`)\n")
+    out.append("A 2-D Float64MultiArray: `layout.dim` = (`sections`, size n; "
+               f"`{','.join(BAR_FIELDS)}`, size 4), `data_offset` = {len(BAR_HEADER)}: the data begin with "
+               f"{', '.join(f'`{h}`' for h in BAR_HEADER)}, then one row per section from the tongs' end "
+               "(m; `a` is the side vertical at rotation 0).\n")
     out.append("## Joints\n")
     out.append(f"- state (`{names.Topics.STATE}`, `{names.Topics.PLANT_TRUTH}`): "
                f"{', '.join(f'`{j}`' for j in names.STATE_JOINTS)}, position and velocity, "

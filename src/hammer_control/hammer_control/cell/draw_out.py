@@ -281,8 +281,8 @@ def draw_out_figure(run: DrawOutRun, path) -> None:
         edges = [1e3 * (p.centre_m[0] - 0.5 * p.length_m[0])]
         for length in p.length_m:
             edges.append(edges[-1] + 1e3 * length)
-        ax_a.stairs([1e3 * a for a in p.a_m], edges, color=colour, lw=1.1, label=label)
-        ax_b.stairs([1e3 * b for b in p.b_m], edges, color=colour, lw=1.1, label=label)
+        ax_a.stairs([1e3 * a for a in p.a_m], edges, baseline=None, color=colour, lw=1.1, label=label)
+        ax_b.stairs([1e3 * b for b in p.b_m], edges, baseline=None, color=colour, lw=1.1, label=label)
     for ax, target, name in ((ax_a, run.target_a_m, "a (vertical at 0 deg)"), (ax_b, run.target_b_m, "b")):
         ax.axhspan(1e3 * target - 1.0, 1e3 * target + 1.0, color="tab:red", alpha=0.15, lw=0)
         ax.set_ylabel(f"side {name} (mm)")
@@ -295,3 +295,27 @@ def draw_out_figure(run: DrawOutRun, path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def main(argv=None) -> int:
+    """``python -m hammer_control.cell.draw_out``: the job alone, into results/latest
+    (draw_out.json, draw_out.png, bags/draw_out), as ``make run`` runs it."""
+    import argparse
+
+    from ..results_dir import latest_results_dir
+    from .suite import run_draw_out_job
+
+    parser = argparse.ArgumentParser(prog="python -m hammer_control.cell.draw_out", description=main.__doc__)
+    parser.add_argument("--results-dir", type=Path, default=Path("results"),
+                        help="the job's files go to RESULTS_DIR/latest/ (default: results)")
+    parser.add_argument("--no-figure", action="store_true")
+    args = parser.parse_args(argv)
+    out = latest_results_dir(args.results_dir)
+    summary = run_draw_out_job(out, figures=not args.no_figure, progress=lambda line: print(line, flush=True))
+    return 0 if summary["interlock_violations"] == 0 and summary["max_section_error_mm"] <= 1.0 else 1
+
+
+if __name__ == "__main__":
+    import sys
+
+    sys.exit(main())

@@ -134,7 +134,8 @@ def render(results: Path, figure_dir_rel: str) -> str:
                 "interlock violations are counted from the run's bag by `hammer_control.cell.interlock_check`, "
                 "not by the planner:", "",
                 f"- job time **{d['job_time_s']:.1f} s** (simulated), **{d['blows']} blows** in "
-                f"{d['passes']} passes, **{d['blows_per_min']:.1f} blows/min**",
+                f"{d['passes']} passes (the tongs' quarter turns + 1), **{d['blows_per_min']:.1f} blows/min** "
+                "of simulated time",
                 f"- largest section error **{d['max_section_error_mm']:.2f} mm** (side a "
                 f"{d['section_error_a_mm']:.2f} mm, side b {d['section_error_b_mm']:.2f} mm; target +-1 mm); "
                 f"length {d['start_length_mm']:.0f} -> {d['final_length_mm']:.0f} mm; volume change "
@@ -142,7 +143,8 @@ def render(results: Path, figure_dir_rel: str) -> str:
                 f"- interlock violations from the bag: **{d['interlock_violations']}** of {check['strikes']} "
                 f"strikes (no fresh permit: {check['no_fresh_permit']}, manipulator moved during a strike: "
                 f"{check['moved_during_strike']}; permit timeout {check['permit_timeout_s']:g} s)",
-                f"- wall time of the job, bag check included: {d['wall_s']:.0f} s", ""]
+                f"- wall time of the job, bag check included: {d['wall_s']:.0f} s (it grows with the "
+                "machine's load; the simulated numbers above do not change)", ""]
         if (results / DRAW_OUT_FIGURE).exists():
             out += [f"![{DRAW_OUT_FIGURE}]({figure_dir_rel}/{DRAW_OUT_FIGURE})", ""]
     if planner.exists():

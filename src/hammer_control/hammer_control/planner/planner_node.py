@@ -341,7 +341,7 @@ class PlannerNode(Node):
             bite = action.strike
             program = BlowProgram(self.config, SingleBlow(bite.energy_j), bite.workpiece_height_m,
                                   self.energy_learner, self.lift_learner)
-            ok, message = self._start(program, quiet=True)
+            ok, message = self._start(program, from_job=True)  # the job's blow, with its permit
             if not ok:
                 self._end_job(f"blow refused: {message}")
                 return
@@ -409,7 +409,11 @@ class PlannerNode(Node):
             self._handle(self.program.abort(reason))
 
     # ------------------------------------------------------------------ requests
-    def _start(self, program: BlowProgram, quiet: bool = False) -> tuple[bool, str]:
+    def _start(self, program: BlowProgram, from_job: bool = False) -> tuple[bool, str]:
+        if self.job is not None and not from_job:
+            # A blow asked for by another way (the handle's button) would come without the
+            # manipulator's permit: the job's own blows only.
+            return False, self._refuse("requests_refused", "refused: a draw-out job is running; stop it first")
         if self.running:
             return False, self._refuse("requests_refused", "refused: a program is running; stop it first")
         busy_s = self.other_writers.busy_for_s(time.monotonic())

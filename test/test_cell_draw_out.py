@@ -167,3 +167,23 @@ def test_bad_messages_on_every_new_topic_are_refused_and_counted():
         finally:
             for node in (planner, manipulator, plant):
                 node.destroy_node()
+
+
+def test_moves_are_refused_while_two_nodes_command_the_manipulator():
+    from hammer_msgs_py.adapters import ManipulatorMove
+    from hammer_msgs_py.writers import Writer
+    from hammer_plant.manipulator_node import ManipulatorSimNode
+
+    move = serialize(ManipulatorMove(((2.0, 0.3, 0.0),)).to_msg())
+    with private_context() as context:
+        node = ManipulatorSimNode(context=context)
+        try:
+            node.writers.update([Writer("planner", "/"), Writer("someone_else", "/")])
+            node._on_move(move)
+            assert node.report.counters["moves_refused_writers"] == 1
+            assert node.model.state(10.0).travel_m == pytest.approx(0.04)
+            node.writers.update([Writer("planner", "/")])
+            node._on_move(move)
+            assert node.report.counters["moves_accepted"] == 1
+        finally:
+            node.destroy_node()

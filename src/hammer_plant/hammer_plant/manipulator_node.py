@@ -6,9 +6,9 @@ Takes moves (``trajectory_msgs/JointTrajectory``, joints ``travel`` and ``rotati
 travel, rotation, lift) and its readiness (in position and still, stamped) every
 ``state_period_s`` of its clock (simulated time in the cell's lockstep runs).  It moves only
 when a move asks it to.  A move that is malformed (joint names, lengths, NaN/inf, times not
-increasing) or beyond the limits (speed, acceleration, stroke), or that comes while a move is
-under way, is refused with the reason, counted on /diagnostics, and nothing moves; the node
-keeps running.  The tongs follow the bar's axis down while the die presses it (the plant's
+increasing) or beyond the limits (speed, acceleration, stroke), that comes while a move is
+under way, or while two nodes publish moves (one commanding node: hammer_msgs_py.writers), is
+refused with the reason, counted on /diagnostics, and nothing moves; the node keeps running.  The tongs follow the bar's axis down while the die presses it (the plant's
 bar profile gives the drop).  Faults for the fault campaign: ``fault_silent`` (stops
 reporting), ``fault_creep_during_strike_mps`` (moves, unasked, from when the interlock says
 the die is on the workpiece until it says clear).
@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import sys
 
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -31,10 +32,12 @@ from hammer_msgs_py.parameters import declare
 from hammer_msgs_py.params_manipulator_sim import MANIPULATOR_SIM_PARAMS
 from hammer_msgs_py.qos import EVENT_QOS, REFERENCE_QOS, SAMPLE_QOS
 from hammer_msgs_py.runtime import attach_diagnostics, destroyed_if_init_fails, run_node
+from hammer_msgs_py.writers import WRITER_CHECK_PERIOD_S, WriterWatch, poll_writers
 
 from .manipulator import AxisLimits, Manipulator, ManipulatorLimits, MoveRefused
 
 _COUNTERS = ("moves_received", "moves_accepted", "moves_refused", "moves_refused_limits",
+             "moves_refused_writers", "writer_conflicts",
              "interlock_refused", "bar_refused", "states_published", "creeps_injected")
 
 
@@ -65,6 +68,10 @@ class ManipulatorSimNode(Node):
         self.create_subscription(Float64MultiArray, Topics.INTERLOCK, self._on_interlock, EVENT_QOS, raw=True)
         self.create_subscription(Float64MultiArray, Topics.PLANT_BAR, self._on_bar, REFERENCE_QOS, raw=True)
         self.create_timer(v["state_period_s"], self._publish)
+        # One commanding node: moves are taken from any one node, none while two command.
+        self.writers = WriterWatch(Topics.MANIPULATOR_COMMAND)
+        self.create_timer(WRITER_CHECK_PERIOD_S, self._check_writers,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.publish_diagnostics = attach_diagnostics(self, self._reports, v["diagnostics_period_s"])
 
     def _now_s(self) -> float:
@@ -82,8 +89,19 @@ class ManipulatorSimNode(Node):
         self.get_logger().warning(reason, throttle_duration_sec=1.0)
 
     # ------------------------------------------------------------ inputs
+    def _check_writers(self) -> None:
+        change = self.writers.update(poll_writers(self, Topics.MANIPULATOR_COMMAND))
+        if change:
+            self.report.counters["writer_conflicts"] = self.writers.conflicts
+            self.get_logger().error(f"{self.writers.reason()}: moves refused until one is gone")
+        elif change is False:
+            self.get_logger().warning(self.writers.reason())
+
     def _on_move(self, raw: bytes) -> None:
         self.report.count("moves_received")
+        if self.writers.conflict:
+            self._refuse("moves_refused_writers", f"move refused: {self.writers.reason()}")
+            return
         try:
             move = ManipulatorMove.from_bytes(raw)
         except ContractError as err:
@@ -146,7 +164,9 @@ class ManipulatorSimNode(Node):
         r.counters["parameters_refused"] = self.parameter_refusals["refused"]
         s = self.model.state(self._now_s())
         faults = self.values["fault_silent"] or self.values["fault_creep_during_strike_mps"]
-        if faults:
+        if self.writers.conflict:
+            r.set(WARN, f"{self.writers.reason()}: moves refused")
+        elif faults:
             r.set(WARN, "fault injection active")
         elif self.last_refusal:
             r.set(WARN, f"last refusal: {self.last_refusal}")

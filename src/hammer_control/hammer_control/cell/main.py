@@ -49,6 +49,8 @@ def _add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="skip the planner's closed-loop energy evaluation")
     parser.add_argument("--no-robustness", action="store_true",
                         help="skip the robustness campaign (python -m hammer_control.cell.robustness)")
+    parser.add_argument("--no-draw-out", action="store_true",
+                        help="skip the draw-out job with the manipulator (draw_out.json, draw_out.png)")
     parser.add_argument("--sample-rate-hz", type=float, default=250.0, choices=(250.0, 1000.0))
 
 
@@ -68,7 +70,7 @@ def main(argv=None) -> int:
                        results_dir=args.results_dir, record_bags=not args.no_bag,
                        figures=not args.no_figures, sample_rate_hz=args.sample_rate_hz,
                        planner_evaluation=not args.no_planner_evaluation,
-                       robustness=not args.no_robustness)
+                       robustness=not args.no_robustness, draw_out=not args.no_draw_out)
 
 
 if __name__ == "__main__":

@@ -44,8 +44,8 @@ def test_no_topic_or_service_name_spelled_outside_the_contract():
 
 def test_two_runs_get_different_domains():
     """A second test process on this machine claims a different ROS domain than this one."""
-    code = ("import os, sys; sys.path.insert(0, 'test'); os.environ.pop('HAMMER_TEST_DOMAIN', None);"
-            "import conftest; print(conftest._claim_domain())")
+    code = ("import sys; sys.path.insert(0, 'src/hammer_msgs_py');"
+            "from hammer_msgs_py.runtime import claim_free_domain; print(claim_free_domain())")
     env = {k: v for k, v in os.environ.items() if k != "HAMMER_TEST_DOMAIN"}
     other = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True,
                            text=True, check=True).stdout.strip()

@@ -25,6 +25,7 @@ def run_suite(*, experiments, controllers, results_dir: Path, record_bags: bool 
     out = new_results_dir(Path(results_dir))
     progress(f"cell: lockstep at {sample_rate_hz:g} Hz, {len(experiments)} experiments x "
              f"{len(setups)} controllers -> {out}")
+    evaluation = _start_planner_evaluation(out) if planner_evaluation else None
     rows: list[ResultRow] = []
     logs: dict[str, dict] = {}
     timing = []
@@ -71,10 +72,9 @@ def run_suite(*, experiments, controllers, results_dir: Path, record_bags: bool 
         if figures:
             blows_figure(blows, out / "blows.png")
         progress(blows.line())
-        from ..planner.evaluate import evaluate
-
-        progress("planner: closed-loop blow-energy evaluation (python -m hammer_control.planner.evaluate) ...")
-        report = evaluate(out)
+        progress("planner: closed-loop blow-energy evaluation (python -m hammer_control.planner.evaluate, "
+                 "running beside the graph since the start) ...")
+        report = _finish(evaluation)
         progress(f"planner: energy_mae_pct {report['energy_mae_pct']:.2f} % (target <= 3 %), "
                  f"pass_height_error_mm {report['pass_height_error_mm']:.3f} mm (target <= 1 mm)"
                  f" -> {out}/planner.json, planner.md")
@@ -96,6 +96,27 @@ def run_suite(*, experiments, controllers, results_dir: Path, record_bags: bool 
                 + (", robustness.png" if figures else "") if robustness else "")
              + (", bags/" if record_bags else ""))
     return 0
+
+
+def _start_planner_evaluation(out: Path):
+    """The planner's evaluation (plain Python, no ROS) in a process of its own, so that it
+    runs on the second core while the graph's experiments run on the first."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    from ..planner.evaluate import evaluate
+
+    # spawn: this process is about to hold ROS threads, which a fork would copy half-way.
+    pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"))
+    return pool, pool.submit(evaluate, out)
+
+
+def _finish(evaluation) -> dict:
+    pool, future = evaluation
+    try:
+        return future.result()
+    finally:
+        pool.shutdown()
 
 
 def run_draw_out_job(out: Path, *, record_bag: bool = True, figures: bool = True,

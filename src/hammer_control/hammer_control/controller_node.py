@@ -76,11 +76,18 @@ def _clamp(value, bounds):
 @destroyed_if_init_fails
 class ControllerNode(Node):
     """The controller node. ``state_topic`` false: it takes its states from ``take_state``
-    (the composed control stack's sensor driver, in-process) instead of /hammer/state."""
+    (the composed control stack's sensor driver, in-process) instead of /hammer/state.
+    ``command_sink``, when set, drives the valve: it gets every command's current (mA)
+    before anything is published (the control stack's I/O link); the command topic is then
+    the controller's report of what it commanded, still its one writer.  After
+    :meth:`tick_watchdog_from_owner` the owner calls :meth:`watchdog_tick` every watchdog
+    period instead of the timer (the I/O link's loop, which blocks on the link for at most
+    that long)."""
 
     def __init__(self, *, context=None, parameter_overrides=None, node_name=Nodes.CONTROLLER,
-                 state_topic=True):
+                 state_topic=True, command_sink=None):
         super().__init__(node_name, context=context, parameter_overrides=parameter_overrides)
+        self.command_sink = command_sink
         self.report = DiagnosticReport(name=f"{self.get_name()}: ram position controller")
         for counter in _COUNTERS:
             self.report.counters[counter] = 0
@@ -118,7 +125,8 @@ class ControllerNode(Node):
         self.create_service(SetBool, Services.ARM, self._on_arm)
         self.create_service(Trigger, Services.ESTOP, self._on_estop)
         self.create_service(Trigger, Services.RESET, self._on_reset)
-        self.create_timer(watchdog_period_s(config.dt_s), self._on_watchdog_timer)
+        self.watchdog_period_s = watchdog_period_s(config.dt_s)
+        self._watchdog_timer = self.create_timer(self.watchdog_period_s, self._on_watchdog_timer)
         self.writers = WriterWatch(Topics.VALVE_COMMAND, Writer(self.get_name(), self.get_namespace()))
         self.create_timer(WRITER_CHECK_PERIOD_S, self._check_writers,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
@@ -282,6 +290,8 @@ class ControllerNode(Node):
             current_ma = SAFE_VALVE_CURRENT_MA
             command = ValveCommand(current_ma).to_bytes()
         self.last_command_ma = current_ma
+        if self.command_sink is not None:
+            self.command_sink(current_ma)   # the valve first: the topic is the report
         self._command_pub.publish(command)
         self.report.count("commands")
         out = self.core.out
@@ -320,6 +330,16 @@ class ControllerNode(Node):
             self._grace_until_s = tick_s + self.safety.state_timeout_s
             self.report.count("watchdog_deferrals")
         return tick_s < self._grace_until_s
+
+    def tick_watchdog_from_owner(self):
+        """The watchdog's timer gone: the owner calls :meth:`watchdog_tick` every period."""
+        if self._watchdog_timer is not None:
+            self.destroy_timer(self._watchdog_timer)
+            self._watchdog_timer = None
+
+    def watchdog_tick(self):
+        """The state watchdog's check (its timer's callback)."""
+        self._on_watchdog_timer()
 
     def _on_watchdog_timer(self):
         now = self._now_s()

@@ -18,7 +18,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from . import labelled, wire
 from .errors import ContractError
-from .names import (CONTROLLER_MODES, JOINT_RAM, JOINT_SERVO, RAM_HEIGHT_MAX_M,
+from .names import (ADC_VOLTAGE_RANGE_V, CONTROLLER_MODES, JOINT_RAM, JOINT_SERVO, RAM_HEIGHT_MAX_M,
                     RAM_HEIGHT_MIN_M, REFERENCE_JOINTS, SERVO_STROKE_M,
                     VALVE_CURRENT_MAX_MA, VALVE_CURRENT_MIN_MA, ReferenceWindow)
 from .timeconv import s_to_duration, s_to_sec_nanosec, s_to_stamp, stamp_to_s
@@ -27,7 +27,6 @@ INF = math.inf
 _FLOAT_MAX = sys.float_info.max
 
 # Plausibility bounds (beyond them a value is a fault, not a measurement).
-ADC_VOLTAGE_RANGE_V = (-10.0, 10.0)  # bipolar A/D card input range
 RAM_POSITION_RANGE_M = (RAM_HEIGHT_MIN_M - 0.05, RAM_HEIGHT_MAX_M + 0.05)
 RAM_VELOCITY_LIMIT_MPS = 20.0
 SERVO_POSITION_RANGE_M = (-SERVO_STROKE_M - 0.005, SERVO_STROKE_M + 0.005)

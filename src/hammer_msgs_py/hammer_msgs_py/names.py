@@ -21,6 +21,9 @@ VALVE_CURRENT_MAX_MA = 20.0
 # upper chamber goes to tank and the ram rises to, and holds at, the top stop.
 SAFE_VALVE_CURRENT_MA = -5.0
 
+# The A/D card's input range (bipolar), V.
+ADC_VOLTAGE_RANGE_V = (-10.0, 10.0)
+
 # Geometry limits every node agrees on (m).
 RAM_HEIGHT_MIN_M = 0.0
 RAM_HEIGHT_MAX_M = 1.0

@@ -1,6 +1,7 @@
 """Parameters of the plant_sim node (appended to the contract by the plant package)."""
 from __future__ import annotations
 
+from .io_link import io_link_path_spec
 from .names import SAMPLE_RATES_HZ, Nodes
 from .parameters import ParamSpec, register
 
@@ -45,6 +46,9 @@ PLANT_SIM_PARAMS = register(Nodes.PLANT_SIM, (
               min=0.0, max=3600.0, read_only=True),
     ParamSpec("diagnostics_period_s", 1.0, "period of the /diagnostics report (wall)", "s",
               min=0.05, max=60.0, read_only=True),
+    io_link_path_spec("realtime only; each sample is sent there and its answer (the valve "
+                      "command) awaited until the next sample is due, commands on the command "
+                      "topic are then not applied (the topic is the control stack's report)"),
     ParamSpec("fault_sensor_noise_scale", 1.0, "multiplies the transducers' noise (0 = none)", "",
               min=0.0, max=100.0),
     ParamSpec("fault_spike_rate_hz", 0.0, "mean rate of A/D spike bursts", "Hz", min=0.0, max=100.0),

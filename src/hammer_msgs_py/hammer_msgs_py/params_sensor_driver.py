@@ -7,6 +7,7 @@ Per-channel names are ``<channel>.<setting>`` with channel ``ram`` or ``servo``.
 from __future__ import annotations
 
 from .clock_offset import clock_tolerance_spec
+from .io_link import io_link_path_spec
 from .names import Nodes
 from .parameters import ParamSpec, register
 
@@ -115,6 +116,8 @@ SENSOR_DRIVER_PARAMS = register(Nodes.SENSOR_DRIVER, (
               choices=SOURCES, read_only=True),
     ParamSpec("bag_path", "", "bag directory to replay A/D frames from (source:=bag)",
               read_only=True),
+    io_link_path_spec("control_stack only (it answers each sample there with the controller's "
+                      "valve command); frames then come from the link, not /hammer/adc"),
     ParamSpec("bag_rate", 1.0, "bag replay speed as a multiple of the recorded timing; "
               "0 = as fast as possible", "", min=0.0, max=1000.0, read_only=True),
 ))

@@ -410,7 +410,8 @@ def run_node(make_node: Callable[[argparse.Namespace], object], *, prog: str, de
              add_arguments: Callable[[argparse.ArgumentParser], None] | None = None,
              executor_kind: str | None = None,
              control_path: Callable[[object], bool] | None = None,
-             unique_name: str | Sequence[str] | None = None) -> int:
+             unique_name: str | Sequence[str] | None = None,
+             spin: Callable[[list, object, "StopRequest"], None] | None = None) -> int:
     """Parse arguments, start rclpy, spin the node until SIGINT/SIGTERM, shut down cleanly.
 
     ``make_node(args)`` builds the node (or a list of nodes, composed on one executor) after
@@ -421,6 +422,9 @@ def run_node(make_node: Callable[[argparse.Namespace], object], *, prog: str, de
     unless $HAMMER_RT_PRIORITY says otherwise.  ``unique_name``: the node's default name (or
     the names of the nodes composed); if a node of that name (after remapping) is already on
     the graph, the process ends before creating its node, with exit code 3 and the reason.
+    ``spin(nodes, executor, stop)``, when given, runs the process's loop instead of
+    :func:`spin_until_shutdown` (an I/O link's loop that serves the executor between
+    samples); it returns once rclpy shuts down or ``stop`` is requested.
     """
     args, argv = parse_args(prog, description, argv, add_arguments)
     try:
@@ -466,7 +470,10 @@ def run_node(make_node: Callable[[argparse.Namespace], object], *, prog: str, de
         if not enter_realtime(priority) and priority > 0:
             nodes[0].get_logger().warning(f"SCHED_FIFO priority {priority} not permitted here: "
                                           "normal scheduling (run as root or with CAP_SYS_NICE)")
-        spin_until_shutdown(executor, stop=stop)
+        if spin is None:
+            spin_until_shutdown(executor, stop=stop)
+        else:
+            spin(nodes, executor, stop)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

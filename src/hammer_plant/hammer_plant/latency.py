@@ -57,6 +57,13 @@ class LatencyMonitor:
             self._latencies[self._count] = latency
             self._count += 1
 
+    def unanswered(self) -> None:
+        """The oldest pending sample will get no answer (its answer window is over: the
+        I/O link knows which sample a command answers): a deadline miss, counted now."""
+        if self._pending:
+            self._pending.popleft()
+            self.deadline_misses += 1
+
     def summary(self) -> LatencySummary:
         lat_ms = self._latencies[:self._count] * 1e3
         if lat_ms.size == 0:

@@ -10,6 +10,14 @@ late command (the timer polls at a quarter of the timeout rather than being rese
 sample, which would cost the executor more than the sample). Nothing blocks inside a
 callback, so this runs on EventsExecutor and SingleThreadedExecutor alike.
 realtime: a wall-clock timer steps the plant each period with the latest command.
+realtime with ``io_link_path`` (the I/O link, hammer_msgs_py.io_link): one loop instead of the
+timer: each sample is sent on the link, its answer awaited until the next sample is due
+(the latency measured on it), then the topics published, the plant stepped with the answer
+(or the held command, or the amplifier's safe current, as without the link) and the
+executor served once.  The valve is then commanded through the link only: the command
+topic is not subscribed (the control stack publishes it as its report), but its writers
+are still watched, so a second node publishing commands still puts the valve at the safe
+current.
 
 Like a real servo amplifier, the valve gets the safe current when commands stop for
 ``amplifier_command_timeout_s`` of plant time, and while two or more nodes publish on the
@@ -34,11 +42,14 @@ from hammer_msgs_py import labelled
 from hammer_msgs_py.adapters import AdcFrame, HammerState, PlantPressures, ValveCommand
 from hammer_msgs_py.diagnostics import ERROR, OK, WARN, DiagnosticReport
 from hammer_msgs_py.errors import ContractError
+from hammer_msgs_py.io_link import (ANSWER, IO_LINK_PATH_PARAM, CommandReceiver, LinkRefused, LinkSocket,
+                                    card_address, pack_sample, stack_address)
 from hammer_msgs_py.names import SAFE_VALVE_CURRENT_MA, Nodes, Topics
 from hammer_msgs_py.parameters import declare
 from hammer_msgs_py.params_plant_sim import MODE_LOCKSTEP, MODE_REALTIME, PLANT_SIM_PARAMS
 from hammer_msgs_py.qos import CLOCK_QOS, SAMPLE_QOS
-from hammer_msgs_py.runtime import attach_diagnostics, destroyed_if_init_fails, run_node
+from hammer_msgs_py.runtime import (attach_diagnostics, destroyed_if_init_fails, run_node,
+                                    spin_until_shutdown)
 from hammer_msgs_py.timeconv import s_to_stamp
 from hammer_msgs_py.writers import WRITER_CHECK_PERIOD_S, WriterWatch, poll_writers
 
@@ -72,6 +83,9 @@ class PlantSimNode(Node):
                                 f"must not exceed initial_ram_height_m ({v['initial_ram_height_m']} m)")
         self.period_s = 1.0 / v["sample_rate_hz"]
         self.mode = v["mode"]
+        self.io_link_path = v[IO_LINK_PATH_PARAM]
+        if self.io_link_path and self.mode != MODE_REALTIME:
+            raise ContractError(IO_LINK_PATH_PARAM, self.io_link_path, "realtime mode only (mode:=realtime)")
         self.plant = HammerPlant(plant_params, seed=v["seed"])
         try:
             self.plant.reset(ram_height_m=v["initial_ram_height_m"],
@@ -116,8 +130,17 @@ class PlantSimNode(Node):
         self._latency = LatencyMonitor(self.period_s) if v["latency_report_file"] else None
         self._latency_from = time.perf_counter() + v["latency_warmup_s"]
         # Serialized in and out on the per-sample topics (hammer_msgs_py.wire).
-        self._command_sub = self.create_subscription(Float64, Topics.VALVE_COMMAND, self._on_command,
-                                                     SAMPLE_QOS, raw=True)
+        self._link = self._link_rx = None
+        if self.io_link_path:
+            try:
+                self._link = LinkSocket(card_address(self.io_link_path), stack_address(self.io_link_path))
+            except OSError as err:
+                raise ContractError(IO_LINK_PATH_PARAM, self.io_link_path, f"cannot bind: {err}") from None
+            self._link_rx = CommandReceiver()
+            self._command_sub = None
+        else:
+            self._command_sub = self.create_subscription(Float64, Topics.VALVE_COMMAND, self._on_command,
+                                                         SAMPLE_QOS, raw=True)
 
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         if self.mode == MODE_LOCKSTEP:
@@ -128,8 +151,9 @@ class PlantSimNode(Node):
             self._timeout_timer = None
             self._start_timer = None
             self._realtime_start = time.monotonic()
-            self._publish_sample()
-            self.create_timer(self.period_s, self._on_realtime_tick, clock=wall)
+            if self._link is None:   # with the link, spin() runs the samples
+                self._publish_sample()
+                self.create_timer(self.period_s, self._on_realtime_tick, clock=wall)
         self._publish_diagnostics = attach_diagnostics(self, self._reports, v["diagnostics_period_s"])
         self.create_timer(WRITER_CHECK_PERIOD_S, self._check_writers, clock=wall)
         self.get_logger().info(self._start_up_line(v))
@@ -272,6 +296,76 @@ class PlantSimNode(Node):
         self._sequence += 1
         self._publish_sample()
 
+    # ------------------------------------------------------------ the I/O link
+    def spin(self, executor, stop=None) -> None:
+        """The process's loop: the executor spun, or with the I/O link the link's loop."""
+        if self._link is None:
+            spin_until_shutdown(executor, stop=stop)
+            return
+        import rclpy
+
+        period = self.period_s
+        start = self._realtime_start = time.monotonic()
+        counters = self.report.counters
+        while rclpy.ok(context=self.context) and not (stop is not None and stop.requested) \
+                and not self._closed:
+            k = self._sequence
+            t = self.plant.time_s + self._stamp_offset_s
+            counters["samples"] += 1
+            frame = self._faults.apply(self.plant.sensor_volts(), period)
+            counters["spiked_samples"] = self._faults.spiked_samples
+            counters["frames_dropped"] = self._faults.dropped_frames
+            answer_by = start + (k + 1) * period    # the next sample is due then
+            if frame is not None:
+                if self._link.send(pack_sample(k, t, frame[0], frame[1])):
+                    measuring = self._latency is not None and time.perf_counter() >= self._latency_from
+                    if measuring:
+                        self._latency.sample_published(time.perf_counter())
+                    if not self._await_answer(k, answer_by, measuring) and measuring:
+                        self._latency.unanswered()
+                # Unchecked: an injected fault may put a frame outside the contract on purpose.
+                self._adc_pub.publish(AdcFrame.pack_unchecked((t, float(k), frame[0], frame[1])))
+            if self._truth_due():
+                self._publish_truth(t)
+            self.plant.step(self._valve_ma(), period)   # the answer (or held, or safe)
+            executor.spin_once(timeout_sec=0)
+            self._await_answer(None, answer_by, False)  # until the next sample is due
+            # A late loop advances the model by every period that fell due and sends the
+            # newest sample only (as without the link); the skipped ones are overruns.
+            late = max(0, int((time.monotonic() - start) / period) - (k + 1))
+            for _ in range(late):
+                self.plant.step(self._valve_ma(), period)
+            if late:
+                self.report.count("realtime_overruns", late)
+            self._sequence = k + 1 + late
+
+    def _await_answer(self, sequence: int | None, until_s: float, measuring: bool) -> bool:
+        """Take commands from the link until the answer to sample ``sequence`` (None: none is
+        awaited, every answer is stale) or ``until_s`` (monotonic); True if it came."""
+        link, counters = self._link, self.report.counters
+        while True:
+            remaining = until_s - time.monotonic()
+            if not link.wait(remaining):
+                return False
+            while (raw := link.recv()) is not None:
+                received = time.perf_counter()
+                counters["commands_received"] += 1
+                try:
+                    command = self._link_rx.accept(raw, sequence)
+                except LinkRefused as err:
+                    counters["commands_refused"] += 1
+                    self.last_refusal = str(err)   # the valve keeps its last good value
+                    continue
+                self._held_ma = command.current_ma
+                self._last_command_s = self.plant.time_s
+                self._commanded = True
+                if command.kind == ANSWER:
+                    if measuring:
+                        self._latency.command_received(received)
+                    return True
+            if remaining <= 0.0:
+                return False
+
     # ------------------------------------------------------------ publishing
     def _publish_sample(self) -> None:
         plant = self.plant
@@ -341,6 +435,13 @@ class PlantSimNode(Node):
             r.set(WARN, f"refused or late commands; last refusal: {self.last_refusal or 'none'}")
         else:
             r.set(OK, "ok")
+        if self._link is not None:
+            for name, value in self._link_rx.counters.items():
+                r.counters[f"io_link_{name}"] = value
+            r.counters["io_link_send_failures"] = self._link.send_failures
+            r.values["io_link_path"] = self.io_link_path
+            r.values["io_link_last_refusal"] = self._link_rx.last_refusal or "none"
+            r.values["io_link_last_send_error"] = self._link.last_send_error or "none"
         r.values.update({"mode": self.mode, "sample_time_s": f"{self.plant.truth.time_s:.4f}",
                          "sample_rate_hz": str(self._values["sample_rate_hz"]),
                          "held_command_ma": f"{self._held_ma:.3f}",
@@ -356,6 +457,8 @@ class PlantSimNode(Node):
         self._closed = True
         for timer in list(self.timers):
             timer.cancel()
+        if self._link is not None:
+            self._link.close()
         if self._latency is not None:
             path = Path(self._values["latency_report_file"])
             path.write_text(json.dumps(self._latency.summary().as_dict(), indent=2) + "\n")
@@ -366,7 +469,7 @@ def main(argv=None) -> int:
     return run_node(lambda args: PlantSimNode(), prog="plant_sim",
                     description="Hydraulic forging-hammer plant simulator (A/D frames, truth, /clock).",
                     argv=argv, control_path=lambda node: node.mode == MODE_REALTIME,
-                    unique_name=Nodes.PLANT_SIM)
+                    unique_name=Nodes.PLANT_SIM, spin=lambda nodes, executor, stop: nodes[0].spin(executor, stop))
 
 
 if __name__ == "__main__":

@@ -25,6 +25,7 @@ from hammer_msgs_py.adapters import AdcFrame, HammerState
 from hammer_msgs_py.clock_offset import StreamClockOffset, describe_offset
 from hammer_msgs_py.diagnostics import OK, WARN, DiagnosticReport
 from hammer_msgs_py.errors import ContractError
+from hammer_msgs_py.io_link import IO_LINK_PATH_PARAM
 from hammer_msgs_py.names import Nodes, Topics
 from hammer_msgs_py.parameters import declare
 from hammer_msgs_py.params_sensor_driver import SENSOR_DRIVER_PARAMS, SOURCE_BAG
@@ -45,6 +46,9 @@ BAG_BATCH = 10
 def classify_refusal(err: ContractError) -> tuple[str, str | None, float]:
     """(counter, channel, value) for a refused A/D frame."""
     field = err.field
+    link_counter = getattr(err, "counter", None)   # the I/O link's (hammer_msgs_py.io_link)
+    if link_counter in ("refused_size", "refused_layout", "refused_stale"):
+        return f"io_link_{link_counter}", None, math.nan
     if field.endswith(".labels") or field.startswith("layout"):
         return "refused_labels", None, math.nan
     if field.endswith(".data"):
@@ -68,12 +72,25 @@ class SensorDriverNode(Node):
     controller: no DDS hop and no serialization on the loop's critical path)."""
 
     def __init__(self, *, context=None, parameter_overrides=None,
-                 state_sink: Callable[[HammerState], None] | None = None) -> None:
+                 state_sink: Callable[[HammerState], None] | None = None,
+                 io_link: bool = False) -> None:
         super().__init__(Nodes.SENSOR_DRIVER, context=context,
                          parameter_overrides=parameter_overrides)
         self._state_sink = state_sink
+        # The I/O link's counters, added to this node's report by whoever serves the link.
+        self.link_report: Callable[[DiagnosticReport], None] | None = None
         self._last_frame_time_s: float | None = None
         self._values = declare(self, SENSOR_DRIVER_PARAMS, on_change=self._on_parameters)
+        # With the I/O link its frames come from the control stack's loop (take_frame),
+        # which answers each on the link: only the control stack serves it.
+        self.io_link_path = self._values[IO_LINK_PATH_PARAM]
+        if self.io_link_path and not io_link:
+            raise ContractError(IO_LINK_PATH_PARAM, self.io_link_path,
+                                "served by control_stack only (it answers each sample on the "
+                                "link with the controller's command)")
+        if self.io_link_path and self._values["source"] == SOURCE_BAG:
+            raise ContractError(IO_LINK_PATH_PARAM, self.io_link_path,
+                                "A/D frames come from the link or a bag, not both (source:=topic)")
         try:
             config = config_from_params(self._values)
         except ValueError as err:
@@ -101,7 +118,7 @@ class SensorDriverNode(Node):
                 raise ContractError("bag_path", self._values["bag_path"], str(err)) from None
             self._bag_started_s = None  # replay starts once /hammer/state has a subscriber
             self._bag_timer = self.create_timer(BAG_TICK_S, self._on_bag_tick, clock=wall)
-        else:
+        elif not self.io_link_path:
             self.create_subscription(Float64MultiArray, Topics.ADC, self._on_adc, SAMPLE_QOS, raw=True)
         self._publish_diagnostics = attach_diagnostics(self, self._reports,
                                                        self._values["diagnostics_period_s"])
@@ -131,12 +148,20 @@ class SensorDriverNode(Node):
         try:
             frame = AdcFrame.from_bytes(msg) if isinstance(msg, bytes) else AdcFrame.from_msg(msg)
         except ContractError as err:
-            counter, channel, value = classify_refusal(err)
-            self.last_refusal = str(err)
-            # Not before the last good frame's time: events stay in order on a coarse clock.
-            self.core.refuse(self._now_s(self._last_frame_time_s), counter, str(err), channel, value)
-            self._changed()
+            self.refuse_frame(err)
             return
+        self.take_frame(frame)
+
+    def refuse_frame(self, err: ContractError) -> None:
+        """A frame refused by its checks (the topic's or the I/O link's): counted, reported."""
+        counter, channel, value = classify_refusal(err)
+        self.last_refusal = str(err)
+        # Not before the last good frame's time: events stay in order on a coarse clock.
+        self.core.refuse(self._now_s(self._last_frame_time_s), counter, str(err), channel, value)
+        self._changed()
+
+    def take_frame(self, frame: AdcFrame) -> None:
+        """One checked frame: at most one state, handed to the sink, then published."""
         now_s = self._now_s(frame.sample_time_s)
         self._last_frame_time_s = frame.sample_time_s
         if self._bag is None:
@@ -206,6 +231,8 @@ class SensorDriverNode(Node):
                     "last_refusal": self.last_refusal or "none",
                     "clock_tolerance_s": f"{self.frame_clock.tolerance_s:g}",
                     **self.frame_clock.values("frame_stamp")}
+        if self.link_report is not None:
+            self.link_report(r)
         if self._bag is not None:
             r.values["bag_frames"] = f"{self._bag.delivered}/{self._bag.frame_count}"
             r.values["bag_finished"] = str(self._bag.finished).lower()

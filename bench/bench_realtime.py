@@ -10,10 +10,17 @@ under SCHED_FIFO where the machine allows it (HAMMER_RT_PRIORITY), with the garb
 collector's start-up objects frozen, all three on one CPU (HAMMER_CPU_AFFINITY, by default
 the last one).
 
+Then the I/O link layout ("realtime_250hz_io_link", "realtime_1khz_io_link"): plant_sim and
+the control stack as in the composed layout, but the samples and commands over the I/O link
+(hammer_msgs_py.io_link, a UNIX datagram socket pair) instead of DDS, every topic still
+published.
+
 Before each, a ring of as many processes with no work in it (three, or two for the composed
-layout) runs for as long on the same CPU (bench/realtime_floor.py), once over UNIX sockets
-("floor_socket": what the machine itself allows) and once over rclpy and Fast DDS
-("floor_ros": what the middleware adds); their figures stand beside ours.
+and the I/O link layouts) runs for as long on the same CPU (bench/realtime_floor.py), once
+over UNIX sockets ("floor_socket": what the machine itself allows) and once over rclpy and
+Fast DDS ("floor_ros": what the middleware adds); their figures stand beside ours.  The two
+layouts of two processes share the floors measured before the first of them at that rate.
+HAMMER_BENCH_REALTIME_LAYOUTS (e.g. "composed,io_link") runs only those layouts.
 """
 from __future__ import annotations
 
@@ -46,14 +53,15 @@ def _is_fifo(pid: int) -> bool:
         return False
 
 
-LAYOUTS = {"separate": 3, "composed": 2}  # layout: processes on the loop
+LAYOUTS = {"separate": 3, "composed": 2, "io_link": 2}  # layout: processes on the loop
 
 
-def _control_processes(layout: str, period: float, env: dict) -> list:
-    if layout == "composed":
+def _control_processes(layout: str, period: float, env: dict, link: str) -> list:
+    if layout in ("composed", "io_link"):
+        extra = ["-p", f"sensor_driver:io_link_path:={link}"] if layout == "io_link" else []
         return [subprocess.Popen([sys.executable, "-m", "hammer_control.control_stack", "--ros-args",
-                                  "-p", "controller:mode:=fuzzy_pid", "-p", f"controller:dt_s:={period}"],
-                                 env=env)]
+                                  "-p", "controller:mode:=fuzzy_pid", "-p", f"controller:dt_s:={period}",
+                                  *extra], env=env)]
     return [
         subprocess.Popen([sys.executable, "-m", "hammer_sensors.driver_node", "--ros-args"], env=env),
         subprocess.Popen([sys.executable, "-m", "hammer_control.controller_node", "--ros-args",
@@ -67,15 +75,17 @@ def _run(rate_hz: float, domain: int, layout: str = "separate") -> dict:
                HAMMER_CPU_AFFINITY=CPU_AFFINITY)
     with tempfile.TemporaryDirectory() as tmp:
         report = Path(tmp) / "latency.json"
+        link = Path(tmp) / "io_link"
         period = 1.0 / rate_hz
-        procs = _control_processes(layout, period, env)
+        procs = _control_processes(layout, period, env, str(link))
+        plant_link = ["-p", f"io_link_path:={link}"] if layout == "io_link" else []
         # The controller and driver are up before the plant starts sampling: their imports,
         # then the start-up check that their names are free (NAME_CHECK_WAIT_S).
         time.sleep(3.0 + NAME_CHECK_WAIT_S)
         plant = subprocess.Popen(
             [sys.executable, "-m", "hammer_plant.plant_node", "--ros-args", "-p", "mode:=realtime",
              "-p", f"sample_rate_hz:={rate_hz}", "-p", f"latency_report_file:={report}",
-             "-p", "latency_warmup_s:=3.0"], env=env)
+             "-p", "latency_warmup_s:=3.0", *plant_link], env=env)
         procs.append(plant)
         try:
             time.sleep(4.0)
@@ -96,14 +106,19 @@ def _run(rate_hz: float, domain: int, layout: str = "separate") -> dict:
     return data
 
 
-def _with_floors(rate_hz: float, domain: int, layout: str = "separate") -> dict:
+def _floors(rate_hz: float, domain: int, processes: int) -> dict:
     from realtime_floor import measure
 
-    keys = ("samples", "latency_p50_ms", "latency_p99_ms", "latency_max_ms", "deadline_misses")
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    floors = {transport: measure(rate_hz, DURATION_S, priority=int(RT_PRIORITY), cpus=CPU_AFFINITY,
-                                 transport=transport, env=env, processes=LAYOUTS[layout])
-              for transport in ("socket", "ros")}
+    return {transport: measure(rate_hz, DURATION_S, priority=int(RT_PRIORITY), cpus=CPU_AFFINITY,
+                               transport=transport, env=env, processes=processes)
+            for transport in ("socket", "ros")}
+
+
+def _with_floors(rate_hz: float, domain: int, layout: str = "separate", floors: dict | None = None) -> dict:
+    keys = ("samples", "latency_p50_ms", "latency_p99_ms", "latency_max_ms", "deadline_misses")
+    if floors is None:
+        floors = _floors(rate_hz, domain, LAYOUTS[layout])
     data = _run(rate_hz, domain, layout)
     data["floor_socket"] = {k: floors["socket"][k] for k in keys}
     data["floor_ros"] = {k: floors["ros"][k] for k in keys}
@@ -112,11 +127,22 @@ def _with_floors(rate_hz: float, domain: int, layout: str = "separate") -> dict:
 
 def bench_realtime() -> dict:
     base = 100 + os.getpid() % 100  # domains of its own, away from the tests' 10-99
+    wanted = os.environ.get("HAMMER_BENCH_REALTIME_LAYOUTS", ",".join(LAYOUTS)).split(",")
+    unknown = sorted(set(wanted) - set(LAYOUTS))
+    if unknown:
+        raise ValueError(f"HAMMER_BENCH_REALTIME_LAYOUTS: unknown layouts {unknown}; expected {list(LAYOUTS)}")
     out = {}
     for i, (rate_hz, name) in enumerate(((250.0, "250hz"), (1000.0, "1khz"))):
+        floors = {}   # processes: the floors of this rate, measured before the first layout of that size
         for j, layout in enumerate(LAYOUTS):
+            if layout not in wanted:
+                continue
+            domain = (base + len(LAYOUTS) * i + j) % 230
+            processes = LAYOUTS[layout]
+            if processes not in floors:
+                floors[processes] = _floors(rate_hz, domain, processes)
             suffix = "" if layout == "separate" else f"_{layout}"
-            out[f"realtime_{name}{suffix}"] = _with_floors(rate_hz, (base + 2 * i + j) % 230, layout)
+            out[f"realtime_{name}{suffix}"] = _with_floors(rate_hz, domain, layout, floors[processes])
     return out
 
 

@@ -12,8 +12,9 @@ With ``-p io_link_path:=PATH`` (the same path as plant_sim's) the samples come, 
 commands go, over the I/O link (hammer_msgs_py.io_link) instead of /hammer/adc and the
 command topic: one thread runs :class:`LinkLoop`: it blocks on the link for the next sample
 (at most one watchdog period), runs the driver and the controller on it, sends the command
-on the link first, then publishes the topics (state, status, and the command as the
-controller's report), ticks the controller's watchdog and serves the executor once
+on the link first (and yields the CPU, so a card process waiting on the same core reads it
+before this one publishes), then publishes the topics (state, status, and the command as
+the controller's report), ticks the controller's watchdog and serves the executor once
 (``spin_once(timeout_sec=0)``) for services, parameters, diagnostics and the reference.
 
 Parameters: ``--ros-args -p NAME:=VALUE`` reaches both nodes (each takes the ones it
@@ -21,6 +22,7 @@ declares); ``-p controller:NAME:=VALUE`` or ``-p sensor_driver:NAME:=VALUE`` onl
 """
 from __future__ import annotations
 
+import os
 import sys
 import time
 
@@ -62,6 +64,9 @@ class LinkLoop:
             frame = pack_command(SAFE_STATE, self.receiver.last_sequence or 0, current_ma)
         if self.socket.send(frame):
             self.commands_sent += 1
+            # The card first: under SCHED_FIFO on a shared core the card (same priority) would
+            # otherwise wait for this loop's publishing to block before it reads its answer.
+            os.sched_yield()
 
     def _newest_sample(self):
         """The newest valid sample queued on the link (older ones skipped), or None."""

@@ -306,6 +306,8 @@ class PlantSimNode(Node):
 
         period = self.period_s
         start = self._realtime_start = time.monotonic()
+        # Sampling starts now: the stamps are wall (ROS) time from here, as the samples are.
+        self._stamp_offset_s = self.get_clock().now().nanoseconds * 1e-9 - self.plant.time_s
         counters = self.report.counters
         while rclpy.ok(context=self.context) and not (stop is not None and stop.requested) \
                 and not self._closed:

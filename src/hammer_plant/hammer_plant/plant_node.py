@@ -323,7 +323,9 @@ class PlantSimNode(Node):
                     measuring = self._latency is not None and time.perf_counter() >= self._latency_from
                     if measuring:
                         self._latency.sample_published(time.perf_counter())
-                    if not self._await_answer(k, answer_by, measuring) and measuring:
+                    answered = self._await_answer(k, answer_by, measuring)
+                    # A window cut by the shutdown (the stack stopping too) is no miss.
+                    if not answered and measuring and not (stop is not None and stop.requested):
                         self._latency.unanswered()
                 # Unchecked: an injected fault may put a frame outside the contract on purpose.
                 self._adc_pub.publish(AdcFrame.pack_unchecked((t, float(k), frame[0], frame[1])))

@@ -195,3 +195,54 @@ def test_the_standalone_driver_refuses_the_link_and_plant_sim_refuses_it_in_lock
         SensorDriverNode(context=ros_context, parameter_overrides=[link])
     with pytest.raises(ContractError, match="realtime"):
         PlantSimNode(context=ros_context, parameter_overrides=[link])
+
+
+class _StopAfter:
+    """A stop request that comes once plant_sim has taken ``samples`` samples."""
+
+    def __init__(self, plant, samples: int) -> None:
+        self.plant, self.samples = plant, samples
+
+    @property
+    def requested(self) -> bool:
+        return self.plant.report.counters["samples"] >= self.samples
+
+
+def test_plant_sim_on_the_link_sends_each_sample_and_checks_each_command(ros_context, executor, tmp_path):
+    from rclpy.parameter import Parameter
+
+    from hammer_msgs_py.diagnostics import WARN
+    from hammer_msgs_py.names import SAFE_VALVE_CURRENT_MA
+    from hammer_plant.plant_node import PlantSimNode
+
+    path = str(tmp_path / "link")
+    plant = PlantSimNode(context=ros_context, parameter_overrides=[
+        Parameter("mode", value="realtime"), Parameter("io_link_path", value=path)])
+    executor.add_node(plant)
+    stack = LinkSocket(stack_address(path), card_address(path))
+    try:
+        # No command topic subscription: the valve listens to the link only.
+        assert plant.get_subscriptions_info_by_topic("/hammer/servo_valve/command") == []
+        assert plant._held_ma == SAFE_VALVE_CURRENT_MA   # until the controller speaks
+        # Queued before the first sample: a command with NaN (refused) and a safe-state one.
+        assert stack.send(COMMAND_FRAME.pack(COMMAND_MAGIC, SAFE_STATE, 0, math.nan))
+        assert stack.send(pack_command(SAFE_STATE, 0, -3.0))
+        plant.spin(executor, _StopAfter(plant, 5))
+        rx, sequences = SampleReceiver(), []
+        while stack.wait(0.0):
+            sequences.append(rx.accept(stack.recv()).sequence)
+        assert len(sequences) == 5 and sequences == sorted(set(sequences)), sequences
+        counters = plant.report.counters
+        assert counters["commands_refused"] == 1 and counters["commands_received"] == 2
+        assert plant._link_rx.counters["refused_non_finite"] == 1
+        assert plant._held_ma == -3.0
+        plant._reports()
+        # The stack gone: the samples are not delivered, counted and reported.
+        stack.close()
+        plant.spin(executor, _StopAfter(plant, 7))
+        report = plant._reports()[0]
+        assert report.counters["io_link_send_failures"] == 2
+        assert report.level == WARN and "not delivered" in report.message, report.message
+    finally:
+        stack.close()
+        plant.close()

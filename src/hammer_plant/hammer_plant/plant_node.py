@@ -131,6 +131,7 @@ class PlantSimNode(Node):
         self._latency_from = time.perf_counter() + v["latency_warmup_s"]
         # Serialized in and out on the per-sample topics (hammer_msgs_py.wire).
         self._link = self._link_rx = None
+        self._link_failures_reported = 0
         if self.io_link_path:
             try:
                 self._link = LinkSocket(card_address(self.io_link_path), stack_address(self.io_link_path))
@@ -429,10 +430,18 @@ class PlantSimNode(Node):
             self._values[k] for k in ("fault_valve_null_offset_ma", "fault_supply_pressure_loss")) \
             or self._values["fault_sensor_noise_scale"] != 1.0
         problems = r.counters["commands_refused"] or r.counters["late_commands"] or r.counters["truth_refused"]
+        # Samples the link could not deliver since the last report (no control stack there).
+        undelivered = 0
+        if self._link is not None:
+            undelivered = self._link.send_failures - self._link_failures_reported
+            self._link_failures_reported = self._link.send_failures
         if self.writers.conflict:
             r.set(ERROR, self.writers.reason())
         elif self._amplifier_timed_out:
             r.set(ERROR, "amplifier command timeout: no valid command, valve at the safe current")
+        elif undelivered:
+            r.set(WARN, f"I/O link: {undelivered} samples not delivered to {stack_address(self.io_link_path)} "
+                        f"(no control stack there?): {self._link.last_send_error}")
         elif faults:
             r.set(WARN, "fault injection active")
         elif problems:

@@ -51,3 +51,17 @@ def test_realtime_plant_writes_latency_report(ros_context, executor, tmp_path):
     data = json.loads(report.read_text())
     assert data["samples"] >= 50
     assert 0.0 < data["latency_p50_ms"] <= data["latency_p99_ms"] <= data["latency_max_ms"]
+
+
+def test_a_sample_the_link_knows_unanswered_is_a_miss_at_once():
+    """On the I/O link a command names the sample it answers: a sample whose window ended
+    without its answer is a miss then, and the next answer is matched to the next sample."""
+    mon = LatencyMonitor(period_s=0.004)
+    mon.sample_published(0.000)
+    mon.unanswered()
+    mon.sample_published(0.0035)   # under a period after the first: it would still be pending
+    mon.command_received(0.0040)
+    mon.unanswered()               # nothing pending: nothing counted
+    s = mon.summary()
+    assert s.samples == 2 and s.deadline_misses == 1
+    assert abs(s.latency_max_ms - 0.5) < 1e-9

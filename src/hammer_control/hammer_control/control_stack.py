@@ -31,8 +31,8 @@ from hammer_sensors.driver_node import SensorDriverNode
 from hammer_msgs_py.adapters import AdcFrame
 from hammer_msgs_py.diagnostics import DiagnosticReport
 from hammer_msgs_py.errors import ContractError
-from hammer_msgs_py.io_link import (ANSWER, IO_LINK_PATH_PARAM, SAFE_STATE, LinkRefused, LinkSocket, SampleReceiver,
-                                    card_address, pack_command, stack_address)
+from hammer_msgs_py.io_link import (ANSWER, IO_LINK_PATH_PARAM, SAFE_STATE, LinkRefused, LinkSocket,
+                                    SampleReceiver, card_address, pack_command, stack_address)
 from hammer_msgs_py.names import Nodes
 from hammer_msgs_py.runtime import run_node, spin_until_shutdown
 

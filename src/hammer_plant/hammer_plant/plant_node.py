@@ -85,7 +85,8 @@ class PlantSimNode(Node):
         self.mode = v["mode"]
         self.io_link_path = v[IO_LINK_PATH_PARAM]
         if self.io_link_path and self.mode != MODE_REALTIME:
-            raise ContractError(IO_LINK_PATH_PARAM, self.io_link_path, "realtime mode only (mode:=realtime)")
+            raise ContractError(IO_LINK_PATH_PARAM, self.io_link_path,
+                                "realtime mode only (mode:=realtime)")
         self.plant = HammerPlant(plant_params, seed=v["seed"])
         try:
             self.plant.reset(ram_height_m=v["initial_ram_height_m"],
@@ -440,8 +441,9 @@ class PlantSimNode(Node):
         elif self._amplifier_timed_out:
             r.set(ERROR, "amplifier command timeout: no valid command, valve at the safe current")
         elif undelivered:
-            r.set(WARN, f"I/O link: {undelivered} samples not delivered to {stack_address(self.io_link_path)} "
-                        f"(no control stack there?): {self._link.last_send_error}")
+            r.set(WARN, f"I/O link: {undelivered} samples not delivered to "
+                        f"{stack_address(self.io_link_path)} (no control stack there?): "
+                        f"{self._link.last_send_error}")
         elif faults:
             r.set(WARN, "fault injection active")
         elif problems:
@@ -482,7 +484,8 @@ def main(argv=None) -> int:
     return run_node(lambda args: PlantSimNode(), prog="plant_sim",
                     description="Hydraulic forging-hammer plant simulator (A/D frames, truth, /clock).",
                     argv=argv, control_path=lambda node: node.mode == MODE_REALTIME,
-                    unique_name=Nodes.PLANT_SIM, spin=lambda nodes, executor, stop: nodes[0].spin(executor, stop))
+                    unique_name=Nodes.PLANT_SIM,
+                    spin=lambda nodes, executor, stop: nodes[0].spin(executor, stop))
 
 
 if __name__ == "__main__":

@@ -94,10 +94,13 @@ def test_tuned_files_are_refused_with_reasons(tmp_path):
         "huge_integer": ("gains: {kp: 1" + "0" * 400 + ", ki: 1.0, kd: 0.0, velocity_feedforward_scale: 1.0}\n",
                          "too large"),
         "other_rules": (dict(good, rules=dict(good["rules"], max_evaluations=10_000)), "other rules"),
+        "not_utf8": (b"gains:\n  kp: 449.7\xff\xff\n", "not UTF-8 text"),  # a bit flip
     }
     for name, (content, fragment) in cases.items():
         path = tmp_path / f"{name}.yaml"
-        if content is not None:
+        if isinstance(content, bytes):
+            path.write_bytes(content)
+        elif content is not None:
             path.write_text(content if isinstance(content, str) else yaml.safe_dump(content))
         with pytest.raises(ContractError, match=fragment):
             tuning.load_tuned("pid_ff_tuned", path)

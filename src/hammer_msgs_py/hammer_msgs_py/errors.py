@@ -14,3 +14,8 @@ class ContractError(ValueError):
         self.value = value
         self.reason = reason
         super().__init__(f"{field}={value!r}: {reason}")
+
+
+def not_utf8_reason(error: UnicodeDecodeError) -> str:
+    """The refusal's reason for a file that is not UTF-8 text (a bit flip, a binary file)."""
+    return f"is not UTF-8 text: {error.reason} at byte {error.start}"

@@ -246,6 +246,7 @@ def load_tuned(label: str, path: Path | None = None) -> dict:
     corrupt, holds other parameters than the controller's, a value out of bounds, or was
     tuned under other rules than ``TUNING_RULES``."""
     from hammer_msgs_py import ContractError
+    from hammer_msgs_py.errors import not_utf8_reason
 
     if label not in TUNED_CONTROLLERS:
         raise ContractError("tuned_controller", label, f"expected one of {list(TUNED_CONTROLLERS)}")
@@ -253,7 +254,7 @@ def load_tuned(label: str, path: Path | None = None) -> dict:
     path = tuned_file(label) if path is None else Path(path)
     what = f"{label}_file"
     try:
-        data = yaml.safe_load(path.read_text())
+        data = yaml.safe_load(path.read_text(encoding="utf-8"))
         raw = data["gains"]
         if not isinstance(raw, dict):
             raise TypeError("gains is not a mapping")
@@ -261,6 +262,8 @@ def load_tuned(label: str, path: Path | None = None) -> dict:
     except FileNotFoundError:
         raise ContractError(what, str(path),
                             f"missing: run python -m hammer_control.cell.tuning {label}") from None
+    except UnicodeDecodeError as err:
+        raise ContractError(what, str(path), not_utf8_reason(err)) from None
     except (yaml.YAMLError, KeyError, TypeError, AttributeError) as err:
         raise ContractError(what, str(path), f"corrupt ({err})") from None
     if set(raw) != set(spec.parameters):

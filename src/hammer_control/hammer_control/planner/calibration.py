@@ -15,6 +15,8 @@ from pathlib import Path
 import yaml
 from scipy.optimize import least_squares
 
+from hammer_msgs_py.errors import not_utf8_reason
+
 from .energy_model import EnergyModelParams, predict_blow
 from .errors import RequestRefused, require_finite, require_range
 
@@ -120,8 +122,7 @@ def load_calibration(path: str | Path, nominal: EnergyModelParams = EnergyModelP
     except OSError as error:
         raise RequestRefused(field_name, str(path), f"cannot be read: {error.strerror}") from None
     except UnicodeDecodeError as error:
-        raise RequestRefused(field_name, str(path),
-                             f"is not UTF-8 text: {error.reason} at byte {error.start}") from None
+        raise RequestRefused(field_name, str(path), not_utf8_reason(error)) from None
     try:
         document = yaml.safe_load(text)
     except yaml.YAMLError as error:

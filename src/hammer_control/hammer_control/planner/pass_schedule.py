@@ -26,6 +26,8 @@ from pathlib import Path
 
 import yaml
 
+from hammer_msgs_py.errors import not_utf8_reason
+
 from .errors import RequestRefused, require_finite, require_range
 from .programs import PassSpec
 
@@ -117,8 +119,7 @@ def load_pass_schedule(path: str | Path) -> PassScheduleFile:
     except OSError as error:
         raise RequestRefused("pass_schedule_file", str(path), f"cannot be read: {error.strerror}") from None
     except UnicodeDecodeError as error:
-        raise RequestRefused("pass_schedule_file", str(path),
-                             f"is not UTF-8 text: {error.reason} at byte {error.start}") from None
+        raise RequestRefused("pass_schedule_file", str(path), not_utf8_reason(error)) from None
     try:
         document = yaml.safe_load(text)
     except yaml.YAMLError as error:

@@ -55,7 +55,7 @@ def _run(job: DrawOutJob, rng: random.Random, *, report_every_s=0.05, silence=No
             holds.append((t, action.held))
         if action.strike is not None:
             # What the job struck against, judged here from the raw reports.
-            fresh = last_ready is not None and last_ready.ready and t - last_ready.stamp_s <= job.permit.timeout_s
+            fresh = last_ready is not None and last_ready.in_position and last_ready.still and t - last_ready.stamp_s <= job.permit.timeout_s
             strikes.append((t, fresh, action.strike))
             cycle_end = t + 0.6
         if action.finished:

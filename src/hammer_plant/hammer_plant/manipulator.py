@@ -21,6 +21,17 @@ from dataclasses import dataclass, field
 JOINT_NAMES = ("travel", "rotation")
 
 
+def rest_to_rest_time_s(distance: float, max_speed: float, max_acceleration: float) -> float:
+    """Shortest rest-to-rest time for a distance within a speed and an acceleration limit
+    (trapezoid, or triangle when short); the manipulator's moves and the planner's plan of
+    them use this one law."""
+    d = abs(distance)
+    v, a = max_speed, max_acceleration
+    if d <= v * v / a:
+        return 2.0 * math.sqrt(d / a)
+    return d / v + v / a
+
+
 @dataclass(frozen=True)
 class AxisLimits:
     min_position: float
@@ -38,12 +49,7 @@ class AxisLimits:
         return self
 
     def min_time_s(self, distance: float) -> float:
-        """Shortest rest-to-rest time for a distance (trapezoid, or triangle when short)."""
-        d = abs(distance)
-        v, a = self.max_speed, self.max_acceleration
-        if d <= v * v / a:
-            return 2.0 * math.sqrt(d / a)
-        return d / v + v / a
+        return rest_to_rest_time_s(distance, self.max_speed, self.max_acceleration)
 
 
 @dataclass(frozen=True)

@@ -12,6 +12,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from hammer_plant.manipulator import rest_to_rest_time_s
+
 from . import interlock
 from .draw_out import Bite, DrawOut
 
@@ -27,11 +29,7 @@ class AxisPlan:
     max_acceleration: float
 
     def min_time_s(self, distance: float) -> float:
-        d = abs(distance)
-        v, a = self.max_speed, self.max_acceleration
-        if d <= v * v / a:
-            return 2.0 * math.sqrt(d / a)
-        return d / v + v / a
+        return rest_to_rest_time_s(distance, self.max_speed, self.max_acceleration)
 
 
 @dataclass(frozen=True)

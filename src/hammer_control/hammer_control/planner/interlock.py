@@ -39,13 +39,12 @@ def phase_name(code: float) -> str:
 
 @dataclass(frozen=True)
 class Readiness:
+    """What the permit is judged on; the node passes the contract's ManipulatorReady, which
+    has these fields."""
+
     stamp_s: float
     in_position: bool
     still: bool
-
-    @property
-    def ready(self) -> bool:
-        return self.in_position and self.still
 
 
 @dataclass

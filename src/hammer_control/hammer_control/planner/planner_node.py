@@ -174,11 +174,18 @@ class PlannerNode(Node):
         return None
 
     # ------------------------------------------------------------------ state
-    def _on_state(self, raw: bytes) -> None:
+    def _decoded(self, kind, raw: bytes, refused: str, what: str):
+        """``raw`` (a raw subscription's message) as ``kind``, or None once refused: counted
+        under ``refused`` with the reason ("<what> refused: ...")."""
         try:
-            state = HammerState.from_bytes(raw)
+            return kind.from_bytes(raw)
         except ContractError as err:
-            self._refuse("states_refused", f"state refused: {err}")
+            self._refuse(refused, f"{what} refused: {err}")
+            return None
+
+    def _on_state(self, raw: bytes) -> None:
+        state = self._decoded(HammerState, raw, "states_refused", "state")
+        if state is None:
             return
         self.report.count("states")
         sample = StateSample(state.sample_time_s, state.ram_position_m, state.ram_velocity_mps)
@@ -197,10 +204,8 @@ class PlannerNode(Node):
         self._handle(self.program.update(sample))
 
     def _on_controller_status(self, raw: bytes) -> None:
-        try:
-            status = ControllerStatus.from_bytes(raw)
-        except ContractError as err:
-            self._refuse("statuses_refused", f"controller status refused: {err}")
+        status = self._decoded(ControllerStatus, raw, "statuses_refused", "controller status")
+        if status is None:
             return
         self.report.count("statuses")
         lead_s = self.controller.observe(status.sample_time_s, status.armed, status.estop_latched,
@@ -256,19 +261,15 @@ class PlannerNode(Node):
 
     # ------------------------------------------------------------------ draw_out and the interlock
     def _on_readiness(self, raw: bytes) -> None:
-        try:
-            r = ManipulatorReady.from_bytes(raw)
-        except ContractError as err:
-            self._refuse("readiness_refused", f"manipulator readiness refused: {err}")
+        r = self._decoded(ManipulatorReady, raw, "readiness_refused", "manipulator readiness")
+        if r is None:
             return
         self.report.count("readiness")
-        self.permit.observe(interlock.Readiness(r.stamp_s, r.in_position, r.still))
+        self.permit.observe(r)
 
     def _on_manipulator(self, raw: bytes) -> None:
-        try:
-            m = ManipulatorState.from_bytes(raw)
-        except ContractError as err:
-            self._refuse("manipulator_states_refused", f"manipulator state refused: {err}")
+        m = self._decoded(ManipulatorState, raw, "manipulator_states_refused", "manipulator state")
+        if m is None:
             return
         self.report.count("manipulator_states")
         if self.job is not None:
@@ -392,10 +393,9 @@ class PlannerNode(Node):
         """Another node's reference: the planner yields (the handle wins over a program)."""
         if self._own_references.is_own(raw):
             return
-        try:
-            ReferenceTrajectory.from_bytes(raw)
-        except ContractError as err:  # the controller refuses it too: it takes the ram from no one
-            self._refuse("foreign_references_refused", f"another node's reference refused: {err}")
+        # Refused: the controller refuses it too, so it takes the ram from no one.
+        if self._decoded(ReferenceTrajectory, raw, "foreign_references_refused",
+                         "another node's reference") is None:
             return
         self.other_writers.foreign(time.monotonic())
         self.report.count("foreign_references")

@@ -1,8 +1,10 @@
 """Run every benchmark and write results/bench.json (``make bench``).
 
 Each ``bench_*.py`` module beside this file exposes one ``bench_*()`` function returning a
-dict of figures; they are merged into one JSON object with the machine it ran on.  A
-failing benchmark is reported and makes the command exit 1.
+dict of figures; they are merged into one JSON object with the machine it ran on, and
+with when each module ran (``module_runs``: its start, UTC, and its duration; with ``--only``
+the other modules keep their figures and their entry, so a file of several runs says which
+figure comes from which).  A failing benchmark is reported and makes the command exit 1.
 """
 from __future__ import annotations
 
@@ -23,6 +25,10 @@ ORDER = ("bench_plant", "bench_control", "bench_sensors", "bench_estop", "bench_
          "bench_fuzz")
 
 
+def _utc_now() -> str:
+    return time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="bench", description=__doc__)
     parser.add_argument("--only", nargs="*", default=None, help="run only these modules")
@@ -40,6 +46,7 @@ def main(argv=None) -> int:
         if not (HERE / f"{name}.py").exists():
             continue
         print(f"[bench] {name} ...", flush=True)
+        started_utc = _utc_now()
         start = time.perf_counter()
         try:
             module = importlib.import_module(name)
@@ -49,11 +56,13 @@ def main(argv=None) -> int:
             failed.append(name)
             continue
         results.update(figures)
+        results.setdefault("module_runs", {})[name] = {
+            "started_utc": started_utc, "seconds": round(time.perf_counter() - start, 1)}
         print(f"[bench] {name}: {json.dumps(figures)} ({time.perf_counter() - start:.1f} s)",
               flush=True)
     results["machine"] = {"cpus": os.cpu_count(), "python": platform.python_version(),
                           "platform": platform.platform(),
-                          "date_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+                          "date_utc": _utc_now()}
     out_path.parent.mkdir(parents=True, exist_ok=True)
     out_path.write_text(json.dumps(results, indent=2, sort_keys=True) + "\n")
     print(f"[bench] wrote {out_path}")

@@ -9,6 +9,11 @@ bench_control() -> {"fuzzy_eval_us": ..., "controller_step_us": ...}
   (validate the JointState, reference, control step, publish command and status),
   called in-process without an executor; the graph's 20x real-time budget is 200 us
   per sample for every node together.
+- reference_decode_ms: a 20 s reference at 250 Hz (5,001 points, serialized) read into a
+  checked ReferenceTrajectory as the controller and the planner read it (hammer_msgs_py.
+  wire_trajectory), beside reference_decode_rclpy_ms, the same through rclpy's deserializer
+  and ``from_msg`` (what the controller did before), in the same run;
+  reference_decode_vs_rclpy is their ratio.  The subscriber's executor waits this long.
 Best of several repeats (the least disturbed by other load on the machine).
 """
 import os
@@ -57,7 +62,33 @@ def bench_control() -> dict:
         "fuzzy_eval_us": round(_best_per_call_us(fuzzy_loop, 20000), 3),
         "controller_step_us": round(_best_per_call_us(step_loop, 20000), 3),
         "controller_node_sample_us": round(_node_sample_us(), 3),
+        **_reference_decode_ms(),
     }
+
+
+def _reference_decode_ms(repeats: int = 5) -> dict:
+    from rclpy.serialization import deserialize_message, serialize_message
+    from trajectory_msgs.msg import JointTrajectory
+
+    from hammer_msgs_py.adapters import ReferenceTrajectory
+
+    n = 5001
+    times = tuple(0.004 * (k + 1) for k in range(n))
+    positions = tuple(0.3 + 0.06 * ((k % 250) / 250.0) for k in range(n))
+    raw = serialize_message(ReferenceTrajectory(0.0, times, positions, tuple(0.0 for _ in range(n))).to_msg())
+
+    def best_ms(decode) -> float:
+        best = float("inf")
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            decode()
+            best = min(best, time.perf_counter() - t0)
+        return best * 1e3
+
+    ours = best_ms(lambda: ReferenceTrajectory.from_bytes(raw))
+    rclpy_ms = best_ms(lambda: ReferenceTrajectory.from_msg(deserialize_message(raw, JointTrajectory)))
+    return {"reference_decode_ms": round(ours, 2), "reference_decode_rclpy_ms": round(rclpy_ms, 2),
+            "reference_decode_vs_rclpy": round(ours / rclpy_ms, 3), "reference_decode_points": n}
 
 
 def _node_sample_us(samples=3000, repeats=3):

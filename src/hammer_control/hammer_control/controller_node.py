@@ -120,8 +120,10 @@ class ControllerNode(Node):
         # Serialized in and out on the per-sample topics (hammer_msgs_py.wire).
         if state_topic:
             self.create_subscription(JointState, Topics.STATE, self._on_state, SAMPLE_QOS, raw=True)
+        # Serialized too: a long trajectory is read several times faster without rclpy's
+        # deserializer (hammer_msgs_py.wire_trajectory), and the loop waits meanwhile.
         self.create_subscription(JointTrajectory, Topics.REFERENCE, self._on_reference,
-                                 REFERENCE_QOS)
+                                 REFERENCE_QOS, raw=True)
         self.create_service(SetBool, Services.ARM, self._on_arm)
         self.create_service(Trigger, Services.ESTOP, self._on_estop)
         self.create_service(Trigger, Services.RESET, self._on_reset)
@@ -384,9 +386,9 @@ class ControllerNode(Node):
         self._publish(self._counted_safe(current_ma), None)
 
     # ------------------------------------------------------------------ reference
-    def _on_reference(self, msg):
+    def _on_reference(self, raw: bytes):
         try:
-            traj = ReferenceTrajectory.from_msg(msg)
+            traj = ReferenceTrajectory.from_bytes(raw)
         except ContractError as err:
             self._refuse("references_refused", f"reference refused: {err}")
             return

@@ -163,7 +163,7 @@ class PlannerNode(Node):
             config = planner_config(merged, self.model)
             check_request(merged, config)
         except RequestRefused as refusal:
-            return self._refuse("requests_refused", f"{refusal.field}={refusal.value!r}: {refusal.reason}")
+            return self._refuse("requests_refused", str(refusal))
         self.values = merged
         self.config = config
         self.energy_learner.gain = config.energy_learning_gain
@@ -365,19 +365,23 @@ class PlannerNode(Node):
         self._publish_interlock(now, force=True)
         self.publish_diagnostics()
 
+    def _not_ready_reason(self) -> str | None:
+        """Why no program or job may start now (no state yet, the controller not armed and
+        answering), or None."""
+        if self.last_sample is None:
+            return "no state received yet"
+        return self.controller.not_ready_reason()
+
     def _start_job(self, values: dict) -> tuple[bool, str]:
         if self.running or self.job is not None:
             return False, self._refuse("requests_refused", "refused: a program is running; stop it first")
-        if self.last_sample is None:
-            return False, self._refuse("requests_refused", "refused: no state received yet")
-        reason = self.controller.not_ready_reason()
+        reason = self._not_ready_reason()
         if reason is not None:
             return False, self._refuse("requests_refused", f"refused: {reason}")
         try:
             spec = draw_out_spec(values)
         except RequestRefused as refusal:
-            return False, self._refuse("requests_refused",
-                                       f"refused: {refusal.field}={refusal.value!r}: {refusal.reason}")
+            return False, self._refuse("requests_refused", f"refused: {refusal}")
         v = values
         draw = DrawOut(spec, self.config.max_energy_j, self.config.min_energy_j)
         self.job = DrawOutJob(draw, self.permit,
@@ -421,16 +425,13 @@ class PlannerNode(Node):
             return False, self._refuse(
                 "requests_refused", f"refused: another node ({self.other_writer_names}) is sending "
                 f"references on {Topics.REFERENCE} (the handle wins); try again in {busy_s:.1f} s")
-        if self.last_sample is None:
-            return False, self._refuse("requests_refused", "refused: no state received yet")
-        reason = self.controller.not_ready_reason()
+        reason = self._not_ready_reason()
         if reason is not None:
             return False, self._refuse("requests_refused", f"refused: {reason}")
         try:
             event = program.start(self.last_sample)
         except RequestRefused as refusal:
-            return False, self._refuse("requests_refused",
-                                       f"refused: {refusal.field}={refusal.value!r}: {refusal.reason}")
+            return False, self._refuse("requests_refused", f"refused: {refusal}")
         self.program = program
         self.report.count("strikes_accepted")
         self._handle(event)
@@ -441,8 +442,7 @@ class PlannerNode(Node):
             job = draw_out_values(self.values)
         except RequestRefused as refusal:
             response.success = False
-            response.message = self._refuse("requests_refused",
-                                            f"refused: {refusal.field}={refusal.value!r}: {refusal.reason}")
+            response.message = self._refuse("requests_refused", f"refused: {refusal}")
             return response
         if job is not None:
             response.success, response.message = self._start_job(job)
@@ -452,8 +452,7 @@ class PlannerNode(Node):
             program = build_program(self.values, self.config, self.energy_learner, self.lift_learner)
         except RequestRefused as refusal:
             response.success = False
-            response.message = self._refuse("requests_refused",
-                                            f"refused: {refusal.field}={refusal.value!r}: {refusal.reason}")
+            response.message = self._refuse("requests_refused", f"refused: {refusal}")
             return response
         response.success, response.message = self._start(program)
         self.publish_diagnostics()

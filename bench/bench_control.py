@@ -78,12 +78,7 @@ def _reference_decode_ms(repeats: int = 5) -> dict:
     raw = serialize_message(ReferenceTrajectory(0.0, times, positions, tuple(0.0 for _ in range(n))).to_msg())
 
     def best_ms(decode) -> float:
-        best = float("inf")
-        for _ in range(repeats):
-            t0 = time.perf_counter()
-            decode()
-            best = min(best, time.perf_counter() - t0)
-        return best * 1e3
+        return _best_per_call_us(lambda calls: [decode() for _ in range(calls)], 1, repeats) / 1e3
 
     ours = best_ms(lambda: ReferenceTrajectory.from_bytes(raw))
     rclpy_ms = best_ms(lambda: ReferenceTrajectory.from_msg(deserialize_message(raw, JointTrajectory)))

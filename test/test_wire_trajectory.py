@@ -34,14 +34,11 @@ def _random_message(rng: random.Random) -> JointTrajectory:
     return msg
 
 
-def _fields(msg: JointTrajectory) -> tuple:
+def _fields(msg) -> tuple:
+    """Every field, from rclpy's message or from the reader's parts (the same names)."""
     return (msg.header.stamp.sec, msg.header.stamp.nanosec, msg.header.frame_id, tuple(msg.joint_names),
             tuple((tuple(p.positions), tuple(p.velocities), tuple(p.accelerations), tuple(p.effort),
                    p.time_from_start.sec, p.time_from_start.nanosec) for p in msg.points))
-
-
-def _parts_fields(parts) -> tuple:
-    return (parts.sec, parts.nanosec, parts.frame_id, parts.joint_names, tuple(tuple(p) for p in parts.points))
 
 
 def test_it_reads_every_shape_as_rclpy_serialized_it():
@@ -50,7 +47,7 @@ def test_it_reads_every_shape_as_rclpy_serialized_it():
         msg = _random_message(rng)
         parts = unpack_joint_trajectory(serialize_message(msg))
         assert parts is not None
-        assert _parts_fields(parts) == _fields(msg)
+        assert _fields(parts) == _fields(msg)
 
 
 def test_a_damaged_buffer_is_read_as_rclpy_reads_it_or_left_to_rclpy():
@@ -71,7 +68,7 @@ def test_a_damaged_buffer_is_read_as_rclpy_reads_it_or_left_to_rclpy():
             left += 1
             continue
         read += 1
-        assert _parts_fields(parts) == _fields(deserialize_message(bytes(raw), JointTrajectory))
+        assert _fields(parts) == _fields(deserialize_message(bytes(raw), JointTrajectory))
     assert read > 500 and left > 500, (read, left)   # both branches exercised
 
 
@@ -128,3 +125,31 @@ def test_a_valid_reference_read_without_rclpy_carries_its_values():
     assert traj.start_time_s == 12.5 and traj.window == "blow"
     assert traj.times_s == pytest.approx((0.1, 0.2, 0.3), abs=1e-9)
     assert traj.positions_m == (0.5, 0.6, 0.7) and traj.velocities_mps == (0.0, 1.0, 0.0)
+
+
+def _move_msg(points, joints=("travel", "rotation"), velocities=None) -> JointTrajectory:
+    msg = JointTrajectory()
+    msg.joint_names = list(joints)
+    for t, x, r in points:
+        point = JointTrajectoryPoint(positions=[x, r], time_from_start=Duration(sec=int(t), nanosec=int(round((t % 1) * 1e9))))
+        if velocities is not None:
+            point.velocities = list(velocities)
+        msg.points.append(point)
+    return msg
+
+
+@pytest.mark.parametrize("msg", [
+    _move_msg([(1.5, 0.2, 0.0), (3.0, 0.4, math.pi / 2)]),
+    _move_msg([(1.5, 0.2, 0.0)], joints=("rotation", "travel")),   # any order
+    _move_msg([]),                                                # stop where it is
+    _move_msg([(1.5, 0.2, 0.0)], joints=("travel", "lift")),      # a joint it does not have
+    _move_msg([(1.5, 0.2, 0.0), (1.0, 0.3, 0.0)]),                # times not increasing
+    _move_msg([(1.5, 0.2, 0.0)], velocities=[0.1]),               # one velocity for two joints
+])
+def test_a_manipulator_move_read_either_way_is_the_same_move_or_refusal(msg):
+    from hammer_msgs_py.adapters import ManipulatorMove
+
+    raw = serialize_message(msg)
+    assert unpack_joint_trajectory(raw) is not None
+    assert _decoded(lambda: ManipulatorMove.from_bytes(raw)) == \
+        _decoded(lambda: ManipulatorMove.from_msg(deserialize_message(raw, JointTrajectory)))

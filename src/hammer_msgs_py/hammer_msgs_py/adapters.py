@@ -23,7 +23,7 @@ from .names import (ADC_VOLTAGE_RANGE_V, CONTROLLER_MODES, JOINT_LIFT, JOINT_RAM
                     RAM_HEIGHT_MIN_M, REFERENCE_JOINTS, SERVO_STROKE_M,
                     VALVE_CURRENT_MAX_MA, VALVE_CURRENT_MIN_MA, ReferenceWindow)
 from .timeconv import s_to_duration, s_to_sec_nanosec, s_to_stamp, stamp_to_s
-from .wire_trajectory import unpack_joint_trajectory
+from .wire_trajectory import read_joint_trajectory
 
 INF = math.inf
 _FLOAT_MAX = sys.float_info.max
@@ -422,7 +422,7 @@ class ManipulatorMove:
 
     @classmethod
     def from_bytes(cls, raw: bytes) -> "ManipulatorMove":
-        return cls.from_msg(wire.deserialize(raw, JointTrajectory, "ManipulatorMove"))
+        return cls.from_msg(read_joint_trajectory(raw, "ManipulatorMove"))
 
     @classmethod
     def from_msg(cls, msg: JointTrajectory) -> "ManipulatorMove":
@@ -697,29 +697,18 @@ class ReferenceTrajectory:
 
     @classmethod
     def from_bytes(cls, raw: bytes) -> "ReferenceTrajectory":
-        """From a serialized message (a raw subscription), with the checks of ``from_msg``:
-        read without rclpy (hammer_msgs_py.wire_trajectory), else by rclpy's deserializer."""
-        parts = unpack_joint_trajectory(raw)
-        if parts is None:
-            return cls.from_msg(wire.deserialize(raw, JointTrajectory, "ReferenceTrajectory"))
-        return cls._from_fields(parts, parts.frame_id, parts.joint_names, parts.points, stamp_to_s)
+        """From a serialized message (a raw subscription), with the checks of ``from_msg``
+        (read without rclpy where it can be: hammer_msgs_py.wire_trajectory)."""
+        return cls.from_msg(read_joint_trajectory(raw, "ReferenceTrajectory"))
 
     @classmethod
     def from_msg(cls, msg: JointTrajectory) -> "ReferenceTrajectory":
-        return cls._from_fields(msg.header.stamp, msg.header.frame_id, msg.joint_names, msg.points,
-                                lambda point: stamp_to_s(point.time_from_start))
-
-    @classmethod
-    def _from_fields(cls, stamp, frame_id, joint_names, points, time_from_start_s):
-        """The checks of a reference on its fields, however they were read: ``stamp`` has
-        ``sec`` and ``nanosec``, each point ``positions`` and ``velocities``, and
-        ``time_from_start_s(point)`` is its offset in seconds."""
-        if list(joint_names) != list(REFERENCE_JOINTS):
-            raise ContractError("ReferenceTrajectory.joint_names", list(joint_names),
+        if list(msg.joint_names) != list(REFERENCE_JOINTS):
+            raise ContractError("ReferenceTrajectory.joint_names", list(msg.joint_names),
                                 f"expected {list(REFERENCE_JOINTS)}")
         times, positions, velocities = [], [], []
         with_velocity = None
-        for i, point in enumerate(points):
+        for i, point in enumerate(msg.points):
             if len(point.positions) != 1:
                 raise ContractError(f"ReferenceTrajectory.points[{i}].positions", len(point.positions),
                                     "expected 1 value")
@@ -732,12 +721,12 @@ class ReferenceTrajectory:
             elif has_v != with_velocity:
                 raise ContractError(f"ReferenceTrajectory.points[{i}].velocities", len(point.velocities),
                                     "velocities must be given for every point or for none")
-            times.append(time_from_start_s(point))
+            times.append(stamp_to_s(point.time_from_start))
             positions.append(float(point.positions[0]))
             if has_v:
                 velocities.append(float(point.velocities[0]))
-        traj = cls(stamp_to_s(stamp), tuple(times), tuple(positions),
-                   tuple(velocities) if with_velocity else None, frame_id)
+        traj = cls(stamp_to_s(msg.header.stamp), tuple(times), tuple(positions),
+                   tuple(velocities) if with_velocity else None, msg.header.frame_id)
         traj.validate()
         return traj
 

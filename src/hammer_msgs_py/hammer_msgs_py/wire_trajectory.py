@@ -14,7 +14,9 @@ from __future__ import annotations
 import struct
 from typing import NamedTuple
 
-from .wire import CDR_LE_HEADER
+from trajectory_msgs.msg import JointTrajectory
+
+from .wire import CDR_LE_HEADER, deserialize
 
 _U32 = struct.Struct("<I")
 _STAMP = struct.Struct("<iI")  # builtin_interfaces Time / Duration: int32 sec, uint32 nanosec
@@ -24,19 +26,29 @@ _HEADER_SIZE = len(CDR_LE_HEADER)
 _MIN_POINT_BYTES = 4 * 4 + _STAMP.size
 
 
+class Stamp(NamedTuple):  # builtin_interfaces Time / Duration
+    sec: int
+    nanosec: int
+
+
 class TrajectoryPointParts(NamedTuple):
     positions: tuple[float, ...]
     velocities: tuple[float, ...]
     accelerations: tuple[float, ...]
     effort: tuple[float, ...]
-    sec: int
-    nanosec: int
+    time_from_start: Stamp
+
+
+class HeaderParts(NamedTuple):
+    stamp: Stamp
+    frame_id: str
 
 
 class TrajectoryParts(NamedTuple):
-    sec: int  # header.stamp
-    nanosec: int
-    frame_id: str
+    """A JointTrajectory's fields under the message's own names, so the adapters read it
+    as they read the message."""
+
+    header: HeaderParts
     joint_names: tuple[str, ...]
     points: tuple[TrajectoryPointParts, ...]
 
@@ -62,11 +74,11 @@ class _Reader:
         self.at += 4
         return value
 
-    def stamp(self) -> tuple[int, int]:
+    def stamp(self) -> Stamp:
         self._align(4)
         if self.at + _STAMP.size > self.end:
             raise _Malformed
-        value = _STAMP.unpack_from(self.raw, self.at)
+        value = Stamp._make(_STAMP.unpack_from(self.raw, self.at))
         self.at += _STAMP.size
         return value
 
@@ -94,7 +106,7 @@ def _points(r: _Reader, count: int) -> tuple[TrajectoryPointParts, ...]:
     """``count`` points from ``r``: the reads of :class:`_Reader` inlined, since they run
     for every point of a long trajectory."""
     raw, end, at = r.raw, r.end, r.at
-    u32, stamp, make = _U32.unpack_from, _STAMP.unpack_from, TrajectoryPointParts
+    u32, stamp, make_stamp, make = _U32.unpack_from, _STAMP.unpack_from, Stamp._make, TrajectoryPointParts
     points = []
     for _ in range(count):
         arrays = []
@@ -115,7 +127,7 @@ def _points(r: _Reader, count: int) -> tuple[TrajectoryPointParts, ...]:
         at += -(at - _HEADER_SIZE) % 4
         if at + _STAMP.size > end:
             raise _Malformed
-        points.append(make(*arrays, *stamp(raw, at)))
+        points.append(make(*arrays, make_stamp(stamp(raw, at))))
         at += _STAMP.size
     r.at = at
     return tuple(points)
@@ -129,18 +141,24 @@ def _doubles(n: int) -> struct.Struct:
 
 
 def unpack_joint_trajectory(raw: bytes) -> TrajectoryParts | None:
-    """The message's fields as plain tuples, or None if the bytes are not one this reads
-    exactly (module docstring)."""
+    """The message's fields as plain tuples, or None where this cannot read the bytes
+    (module docstring)."""
     if raw[:_HEADER_SIZE] != CDR_LE_HEADER:
         return None
     r = _Reader(raw)
     try:
-        sec, nanosec = r.stamp()
-        frame_id = r.string()
+        header = HeaderParts(r.stamp(), r.string())
         joint_names = tuple(r.string() for _ in range(r.count(5)))
         points = _points(r, r.count(_MIN_POINT_BYTES))
     except _Malformed:
         return None
     # Bytes beyond the message are left unread, as rclpy's deserializer leaves them
     # (serialize_message sizes its buffer by an upper bound: 12 bytes more for one point).
-    return TrajectoryParts(sec, nanosec, frame_id, joint_names, tuple(points))
+    return TrajectoryParts(header, joint_names, points)
+
+
+def read_joint_trajectory(raw: bytes, kind: str):
+    """The message read from its bytes: :class:`TrajectoryParts`, or rclpy's message where
+    this cannot read it (a corrupt buffer then a ContractError naming ``kind``)."""
+    parts = unpack_joint_trajectory(raw)
+    return parts if parts is not None else deserialize(raw, JointTrajectory, kind)

@@ -31,11 +31,12 @@ def bench_hmi() -> dict:
     import browser
     from hammer_control.cell.client import CellClient
     from hammer_msgs_py import Nodes, Services
+    from hammer_msgs_py.parameters import defaults
     from hammer_msgs_py.params_hmi import HMI_PARAMS
 
     if browser.missing():
         raise RuntimeError(browser.missing())
-    push_hz = 1.0 / next(p.default for p in HMI_PARAMS if p.name == "push_period_s")
+    push_hz = 1.0 / defaults(HMI_PARAMS)["push_period_s"]
     rate = fastest_default_rate_per_min(ENERGY_J)
     with realtime_cell("bench_hmi", 31, ("--ros-args", "-p", "port:=0")) as (node, executor):
         client = CellClient(node, executor)

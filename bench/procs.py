@@ -22,11 +22,12 @@ def fastest_default_rate_per_min(energy_j: float) -> float:
     """The fastest blow rate the planner accepts for ``energy_j`` on its default parameters."""
     from hammer_control.planner.energy_model import EnergyModelParams
     from hammer_control.planner.settings import fastest_rate_per_min, planner_config
+    from hammer_msgs_py.parameters import defaults
     from hammer_msgs_py.params_planner import PLANNER_PARAMS
 
-    defaults = {p.name: p.default for p in PLANNER_PARAMS}
-    return fastest_rate_per_min(planner_config(defaults, EnergyModelParams()), energy_j,
-                                defaults["workpiece_height_m"])
+    planner = defaults(PLANNER_PARAMS)
+    return fastest_rate_per_min(planner_config(planner, EnergyModelParams()), energy_j,
+                                planner["workpiece_height_m"])
 
 
 @contextlib.contextmanager

@@ -69,3 +69,10 @@ def test_bad_startup_override_refused(ros_context):
             declare(node, SPECS)
     finally:
         node.destroy_node()
+
+
+def test_defaults_are_the_specs_defaults_by_name():
+    from hammer_msgs_py.parameters import defaults
+
+    specs = (ParamSpec("a_s", 0.5, "a"), ParamSpec("b", "x", "b"))
+    assert defaults(specs) == {"a_s": 0.5, "b": "x"}

@@ -169,12 +169,13 @@ def test_a_pass_schedule_file_can_hold_a_draw_out_job(tmp_path):
 
     from hammer_control.planner.pass_schedule import load_pass_schedule, parse_pass_schedule
     from hammer_control.planner.settings import draw_out_spec, draw_out_values
+    from hammer_msgs_py.parameters import defaults
     from hammer_msgs_py.params_planner import PLANNER_PARAMS
 
     example = Path(__file__).resolve().parents[1] / "config" / "pass_schedule_draw_out.yaml"
     schedule = load_pass_schedule(example)
     assert schedule.draw_out["bar_target_height_m"] == 0.10 and not schedule.passes
-    values = {p.name: p.default for p in PLANNER_PARAMS}
+    values = defaults(PLANNER_PARAMS)
     values.update(program="pass_schedule", pass_schedule_file=str(example))
     job = draw_out_values(values)
     assert draw_out_spec(job).target_a_m == 0.10

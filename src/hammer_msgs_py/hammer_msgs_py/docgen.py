@@ -34,10 +34,11 @@ def load_parameter_modules() -> None:
 
 def interlock_section() -> str:
     """The hammer-manipulator interlock: who says what, and the permit's rule."""
+    from .parameters import defaults
     from .params_planner import PLANNER_PARAMS
 
-    timeout = next(p.default for p in PLANNER_PARAMS if p.name == "permit_timeout_s")
-    period = next(p.default for p in PLANNER_PARAMS if p.name == "interlock_period_s")
+    planner = defaults(PLANNER_PARAMS)
+    timeout, period = planner["permit_timeout_s"], planner["interlock_period_s"]
     t = names.Topics
     return f"""## Interlock (hammer and manipulator)
 

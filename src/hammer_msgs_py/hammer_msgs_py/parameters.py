@@ -57,6 +57,11 @@ class ParamSpec:
         return value
 
 
+def defaults(specs: Sequence[ParamSpec]) -> dict[str, Any]:
+    """Each parameter's default value, by its name."""
+    return {spec.name: spec.default for spec in specs}
+
+
 def register(node_name: str, specs: Sequence[ParamSpec]) -> tuple[ParamSpec, ...]:
     names = [s.name for s in specs]
     if len(set(names)) != len(names):

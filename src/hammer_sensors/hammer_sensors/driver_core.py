@@ -161,6 +161,7 @@ class DriverCore:
 
 def default_params() -> dict:
     """The contract's default parameter values of the sensor driver."""
+    from hammer_msgs_py.parameters import defaults
     from hammer_msgs_py.params_sensor_driver import SENSOR_DRIVER_PARAMS
 
-    return {spec.name: spec.default for spec in SENSOR_DRIVER_PARAMS}
+    return defaults(SENSOR_DRIVER_PARAMS)

@@ -22,6 +22,7 @@ from std_srvs.srv import SetBool, Trigger
 
 from hammer_msgs_py import ContractError, Services, Topics
 from hammer_msgs_py.adapters import BlowReport, PlantPressures
+from hammer_msgs_py.parameters import defaults
 from hammer_msgs_py.params_planner import PLANNER_PARAMS
 from hammer_msgs_py.qos import EVENT_QOS, SAMPLE_QOS
 from hammer_msgs_py.runtime import close_nodes, make_executor, private_context, spin_until
@@ -35,7 +36,7 @@ ENERGY_FRACTION = 0.8  # of the maximum blow on the billet
 BLOW_COUNT = 8
 LEARNING_BLOWS = 3
 START_HEIGHT_M = 1.0  # the ram at the top stop, as plant_sim starts
-PLANNER_DEFAULTS = {p.name: p.default for p in PLANNER_PARAMS}
+PLANNER_DEFAULTS = defaults(PLANNER_PARAMS)
 
 
 @dataclass

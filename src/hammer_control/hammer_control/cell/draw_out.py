@@ -23,6 +23,7 @@ from std_srvs.srv import SetBool, Trigger
 
 from hammer_msgs_py import ContractError, Nodes, Services, Topics
 from hammer_msgs_py.adapters import BarProfile, ManipulatorState, PlantPressures
+from hammer_msgs_py.parameters import defaults
 from hammer_msgs_py.params_planner import PLANNER_PARAMS
 from hammer_msgs_py.qos import DIAGNOSTICS_QOS, EVENT_QOS, REFERENCE_QOS, SAMPLE_QOS
 from hammer_msgs_py.runtime import close_nodes, make_executor, private_context, spin_until
@@ -30,7 +31,7 @@ from hammer_msgs_py.runtime import close_nodes, make_executor, private_context, 
 from .experiments import ControllerSetup
 from .runner import CellOperator, build_graph
 
-PLANNER_DEFAULTS = {p.name: p.default for p in PLANNER_PARAMS}
+PLANNER_DEFAULTS = defaults(PLANNER_PARAMS)
 START_RAM_HEIGHT_M = 0.28  # parked above the bar: room for the tongs and a short lift
 # The bar of the job: laboratory scale (docs/PLANNER.md, "Drawing out", says why).
 BAR = {"height_m": PLANNER_DEFAULTS["bar_height_m"], "width_m": PLANNER_DEFAULTS["bar_width_m"],

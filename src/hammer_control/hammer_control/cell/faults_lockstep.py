@@ -26,6 +26,7 @@ from trajectory_msgs.msg import JointTrajectory
 from hammer_msgs_py import Topics
 from hammer_msgs_py.adapters import ControllerStatus, HammerState, PlantPressures, ReferenceTrajectory
 from hammer_msgs_py.errors import ContractError
+from hammer_msgs_py.parameters import defaults
 from hammer_msgs_py.params_plant_sim import PLANT_SIM_PARAMS
 from hammer_msgs_py.qos import JOY_QOS, REFERENCE_QOS, SAMPLE_QOS
 from hammer_msgs_py.runtime import close_nodes, make_executor, private_context, spin_until
@@ -35,7 +36,7 @@ from .experiments import ControllerSetup, experiment
 from .fault_injector import TransportFaultSettings, driver_remap_args, make_injector
 from .runner import build_graph
 
-NODE_LOCKSTEP_TIMEOUT_S = next(p.default for p in PLANT_SIM_PARAMS if p.name == "lockstep_timeout_s")
+NODE_LOCKSTEP_TIMEOUT_S = defaults(PLANT_SIM_PARAMS)["lockstep_timeout_s"]
 
 SAMPLE_RATE_HZ = 250.0
 PERIOD_S = 1.0 / SAMPLE_RATE_HZ

@@ -25,9 +25,10 @@ from pathlib import Path
 from hammer_msgs_py import Topics
 from hammer_msgs_py.adapters import HammerState, ManipulatorReady, ManipulatorState, PlantPressures
 from hammer_msgs_py.errors import ContractError
+from hammer_msgs_py.parameters import defaults
 from hammer_msgs_py.params_planner import PLANNER_PARAMS
 
-PERMIT_TIMEOUT_S = next(p.default for p in PLANNER_PARAMS if p.name == "permit_timeout_s")
+PERMIT_TIMEOUT_S = defaults(PLANNER_PARAMS)["permit_timeout_s"]
 LEFT_BAR_M = 0.005
 MAX_CONTACT_S = 2.0
 FALLING_MPS = -0.05  # the ram falls faster than this during a strike

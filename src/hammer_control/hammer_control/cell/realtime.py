@@ -26,6 +26,7 @@ from hammer_msgs_py.runtime import (CONTROL_PATH_RT_PRIORITY, CPU_AFFINITY_ENV, 
                                     make_executor, name_taken_message, realtime_priority_setting,
                                     stop_processes, taken_node_names)
 
+from hammer_msgs_py.parameters import defaults
 from hammer_msgs_py.params_plant_sim import PLANT_SIM_PARAMS
 
 from .experiments import ControllerSetup
@@ -35,7 +36,7 @@ PLANNER_MODULE = "hammer_control.planner.planner_node"
 HMI_MODULE = "hammer_control.hmi.node"
 CHILD_STOP_TIMEOUT_S = 10.0
 # The billet the cell forges: plant_sim's own default.
-CELL_WORKPIECE_HEIGHT_M = next(p.default for p in PLANT_SIM_PARAMS if p.name == "initial_workpiece_height_m")
+CELL_WORKPIECE_HEIGHT_M = defaults(PLANT_SIM_PARAMS)["initial_workpiece_height_m"]
 
 HOW_TO_DRIVE = """\
 cell (realtime): plant_sim and the control stack (sensor_driver + controller, {mode}) in this process; {children}.
@@ -70,8 +71,8 @@ def page_url() -> str:
     """Where the hmi serves the page with its default parameters."""
     from hammer_msgs_py.params_hmi import HMI_PARAMS
 
-    defaults = {p.name: p.default for p in HMI_PARAMS}
-    return f"http://{defaults['bind_address']}:{defaults['port']}/"
+    hmi = defaults(HMI_PARAMS)
+    return f"http://{hmi['bind_address']}:{hmi['port']}/"
 
 
 def names_taken_on_graph() -> list[str]:

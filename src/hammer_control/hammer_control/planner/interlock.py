@@ -12,6 +12,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from hammer_msgs_py.parameters import defaults
+from hammer_msgs_py.params_planner import PLANNER_PARAMS
+
 # Cycle phases, in the order of their code on the interlock topic.
 CLEAR = "clear"  # the ram is up and no strike is commanded: the workpiece may move
 STRIKING = "striking"  # a blow cycle is commanded: the ram lifts and falls
@@ -20,7 +23,7 @@ RETURNING = "returning"  # the ram returns clear of the bar
 PHASES = (CLEAR, STRIKING, ON_WORKPIECE, RETURNING)
 NO_STRIKE_DUE = -1.0  # time_to_next_strike_s when no strike is planned
 
-DEFAULT_PERMIT_TIMEOUT_S = 0.5
+DEFAULT_PERMIT_TIMEOUT_S = defaults(PLANNER_PARAMS)["permit_timeout_s"]  # the planner's parameter
 # Readiness stamped later than the sample it is judged on by more than this is from a clock
 # that disagrees with the sample clock: not a permit.
 FUTURE_TOLERANCE_S = 0.25

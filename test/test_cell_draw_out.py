@@ -11,12 +11,14 @@ from std_msgs.msg import Empty
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from hammer_msgs_py import Nodes
+from hammer_msgs_py import Nodes, Topics
+from hammer_msgs_py.adapters import HammerState
 from hammer_msgs_py.runtime import private_context
 from hammer_msgs_py.timeconv import s_to_duration
 from hammer_msgs_py.wire import serialize
+from hammer_sensors.bag.reader import read_messages
 
-from hammer_control.cell.draw_out import DrawOutCell, run_draw_out
+from hammer_control.cell.draw_out import SETTLE_S, DrawOutCell, run_draw_out
 from hammer_control.cell.interlock_check import check_bag
 
 # A short bar, a small reduction: a few bites, a few passes, a few simulated seconds.
@@ -41,6 +43,11 @@ def test_a_short_job_reaches_the_target_conserves_volume_and_the_bag_shows_no_vi
     check = check_bag(bag)
     assert check["strikes"] == run.blows
     assert check["no_fresh_permit"] == 0 and check["moved_during_strike"] == 0
+    # The recording ends on the simulated clock, SETTLE_S after the job (so a job's bag and
+    # its counts are the same every run), not after some wall time.
+    last_truth_s = max(HammerState.from_bytes(raw).sample_time_s
+                       for _t, _k, _n, raw in read_messages(bag, [Topics.PLANT_TRUTH]))
+    assert run.end_s + SETTLE_S <= last_truth_s <= run.end_s + SETTLE_S + 0.02
 
 
 def _blows(cell) -> int:

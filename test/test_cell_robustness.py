@@ -212,6 +212,22 @@ def test_reference_model_runs_behind_the_same_harness():
     assert np.max(np.abs(out.reference_m - out.truth_m)) < 0.005
 
 
+def test_track_reports_each_sample_after_its_step_without_changing_the_run():
+    profile = (np.arange(0.0, 0.2001, 0.004), np.linspace(0.3, 0.4, 51), np.full(51, 0.5))
+    cfg = ControllerConfig(mode="pid", **tuning.load_tuned("pid_tuned"))
+    seen = []
+    watched = track(cfg, profile, on_sample=lambda h, t, ref, current: seen.append(
+        (t, ref, current, h.plant.truth.time_s)))
+    plain = track(cfg, profile)
+    assert np.array_equal(watched.current_ma, plain.current_ma)
+    assert np.array_equal(watched.truth_m, plain.truth_m)
+    assert [s[0] for s in seen] == list(watched.time_s)
+    assert [s[1] for s in seen] == list(watched.reference_m)
+    assert [s[2] for s in seen] == list(watched.current_ma)
+    # Called after the step: the plant is one period on from the sample's time.
+    assert all(abs(plant_t - t - 0.004) < 1e-9 for t, _r, _c, plant_t in seen)
+
+
 def _rows():
     rows = []
     for c, scale in (("a", 1.0), ("b", 2.0)):

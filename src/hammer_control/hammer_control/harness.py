@@ -164,10 +164,11 @@ class TrackingResult:
 
 
 def track(controller: ControllerConfig, profile, plant: PlantSetup | None = None,
-          sensor: str = "driver") -> TrackingResult:
+          sensor: str = "driver", on_sample=None) -> TrackingResult:
     """Track a sampled reference ``profile`` = (times_s, positions_m, velocities_mps) from rest at
     its first position, through the reference generator as the controller node does (tracking
-    window, trajectory starting at t = 0); samples are taken before each control step."""
+    window, trajectory starting at t = 0); samples are taken before each control step.
+    ``on_sample(harness, t_s, ref_m, current_ma)``, if given, is called after each step."""
     times, positions, velocities = (np.asarray(a, dtype=float) for a in profile)
     cfg = replace(controller, dt_s=SAMPLE_PERIOD_S)
     harness = Harness(cfg, plant, ram_height_m=float(positions[0]), sensor=sensor)
@@ -185,5 +186,7 @@ def track(controller: ControllerConfig, profile, plant: PlantSetup | None = None
         lead = generator.feedforward_velocity(t, window, cfg.blow_feedforward_lead_s)
         out_t[k], out_r[k], out_y[k] = t, ref_m, plant_.truth.ram_height_m
         out_i[k] = harness.step(ref_m, ref_vel, window, lead)
+        if on_sample is not None:
+            on_sample(harness, t, ref_m, out_i[k])
         generator.advance(t)
     return TrackingResult(out_t, out_r, out_y, out_i)

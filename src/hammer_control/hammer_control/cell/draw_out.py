@@ -33,6 +33,7 @@ from .runner import CellOperator, build_graph
 
 PLANNER_DEFAULTS = defaults(PLANNER_PARAMS)
 START_RAM_HEIGHT_M = 0.28  # parked above the bar: room for the tongs and a short lift
+SETTLE_S = 0.2  # simulated time the graph runs on after the job, for its last messages
 # The bar of the job: laboratory scale (docs/PLANNER.md, "Drawing out", says why).
 BAR = {"height_m": PLANNER_DEFAULTS["bar_height_m"], "width_m": PLANNER_DEFAULTS["bar_width_m"],
        "length_m": PLANNER_DEFAULTS["bar_length_m"], "die_width_m": PLANNER_DEFAULTS["die_width_m"]}
@@ -42,6 +43,7 @@ SECTIONS = 60
 @dataclass
 class DrawOutRun:
     job_time_s: float = 0.0
+    end_s: float = 0.0  # the sample time (stamp, s) the job ended at
     blows: int = 0
     outcome: str = ""
     final: BarProfile | None = None
@@ -256,8 +258,12 @@ def _job(cell: DrawOutCell, timeout_s: float, progress) -> DrawOutRun:
 
     if not cell.spin_until(done, max(deadline - time.perf_counter(), 1.0)):
         raise RuntimeError(f"draw out did not end in {timeout_s:.0f} s wall ({listener.blow_count} blows)")
-    run.job_time_s = cell.sample_time_s - start_s
-    cell.spin_until(lambda: False, 0.2)  # the last bar profile and diagnostics
+    run.end_s = end_s = cell.sample_time_s
+    run.job_time_s = end_s - start_s
+    # The last bar profile and diagnostics: a settling time on the simulated clock, so the
+    # bag (and the interlock check's message counts) ends at the same sample every run.
+    if not cell.spin_until(lambda: cell.sample_time_s >= end_s + SETTLE_S, 30.0):
+        raise RuntimeError(f"draw out: the loop stopped after the job (sim time {cell.sample_time_s:.3f} s)")
     run.outcome = listener.outcome
     run.blows = listener.blow_count
     run.final = listener.bars[-1]

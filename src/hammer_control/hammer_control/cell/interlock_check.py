@@ -27,13 +27,15 @@ from hammer_msgs_py.adapters import HammerState, ManipulatorReady, ManipulatorSt
 from hammer_msgs_py.errors import ContractError
 from hammer_msgs_py.parameters import defaults
 from hammer_msgs_py.params_planner import PLANNER_PARAMS
+from hammer_plant.manipulator import ManipulatorLimits
 
 PERMIT_TIMEOUT_S = defaults(PLANNER_PARAMS)["permit_timeout_s"]
 LEFT_BAR_M = 0.005
 MAX_CONTACT_S = 2.0
 FALLING_MPS = -0.05  # the ram falls faster than this during a strike
-STILL_MPS = 0.002
-STILL_RADPS = 0.0035
+# The stillness bands are the manipulator's own (what it, and the plant, count as still).
+STILL_MPS = ManipulatorLimits().still_speed_mps
+STILL_RADPS = ManipulatorLimits().still_speed_radps
 POSE_TOLERANCE_M = 5e-4
 POSE_TOLERANCE_RAD = 3e-3
 

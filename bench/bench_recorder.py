@@ -1,7 +1,8 @@
 """Recorder benchmarks: how many messages per second the recorder takes without loss.
 
-The cell's full message rate is every cell topic of the contract (12) published at the
-sampling rate: 12 x 250 Hz = 3000 messages/s, and 12 x 1 kHz = 12000 messages/s.
+The cell's full message rate is every cell topic of the contract
+(``hammer_msgs_py.contract.cell_topics()``, 18 with the bar's and the manipulator's) published
+at the sampling rate: 18 x 250 Hz = 4500 messages/s, and 18 x 1 kHz = 18000 messages/s.
 
 - ``recorder_throughput_ratio``: sustained recorder throughput in the lockstep cell's
   setting (recorder and publishers in one process, one EventsExecutor), divided by the

@@ -58,11 +58,7 @@ def _harness_factor(publishing: bool) -> float:
     exp = replace(experiment("constant"), duration_s=SIM_S)
     profile = exp.reference(SAMPLE_PERIOD_S)
     config = ControllerSetup("fuzzy_pid", "fuzzy_pid").config()  # the graph's controller
-    if not publishing:
-        start = time.perf_counter()
-        track(config, profile)
-        return SIM_S / (time.perf_counter() - start)
-    with _unheard_publishers() as publish:
+    with _unheard_publishers() if publishing else contextlib.nullcontext() as publish:
         start = time.perf_counter()
         track(config, profile, on_sample=publish)
         return SIM_S / (time.perf_counter() - start)

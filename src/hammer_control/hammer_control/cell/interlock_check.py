@@ -34,8 +34,8 @@ LEFT_BAR_M = 0.005
 MAX_CONTACT_S = 2.0
 FALLING_MPS = -0.05  # the ram falls faster than this during a strike
 # The stillness bands are the manipulator's own (what it, and the plant, count as still).
-STILL_MPS = ManipulatorLimits().still_speed_mps
-STILL_RADPS = ManipulatorLimits().still_speed_radps
+_STILL = ManipulatorLimits()
+STILL_MPS, STILL_RADPS = _STILL.still_speed_mps, _STILL.still_speed_radps
 POSE_TOLERANCE_M = 5e-4
 POSE_TOLERANCE_RAD = 3e-3
 

@@ -239,12 +239,12 @@ def main(argv=None) -> int:
 
     from hammer_msgs_py.runtime import close_node, init_ros, make_executor, parse_args
 
-    from hammer_msgs_py.parameters import defaults as defaults_of
+    from hammer_msgs_py.parameters import defaults
     from hammer_msgs_py.params_hmi import HMI_PARAMS
 
-    defaults = defaults_of(HMI_PARAMS)
-    description = (f"The operator's monitoring and control page, on http://{defaults['bind_address']}:"
-                   f"{defaults['port']}/ by default (parameters: "
+    hmi = defaults(HMI_PARAMS)
+    description = (f"The operator's monitoring and control page, on http://{hmi['bind_address']}:"
+                   f"{hmi['port']}/ by default (parameters: "
                    + ", ".join(f"{p.name} [{p.unit or '-'}] {p.default}" for p in HMI_PARAMS)
                    + "; docs/HMI.md). Its ESTOP button is not a safety device.")
     _args, argv = parse_args("hmi", description, argv, _add_arguments)

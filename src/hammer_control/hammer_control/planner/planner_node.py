@@ -128,6 +128,10 @@ class PlannerNode(Node):
         self.get_logger().warning(reason, throttle_duration_sec=1.0)
         return reason
 
+    def _refuse_request(self, reason: str) -> str:
+        """A refused program, job or strike request: counted, worded "refused: <reason>"."""
+        return self._refuse("requests_refused", f"refused: {reason}")
+
     def _reports(self):
         r = self.report
         r.counters["parameters_refused"] = self.parameter_refusals["refused"]
@@ -374,14 +378,14 @@ class PlannerNode(Node):
 
     def _start_job(self, values: dict) -> tuple[bool, str]:
         if self.running or self.job is not None:
-            return False, self._refuse("requests_refused", "refused: a program is running; stop it first")
+            return False, self._refuse_request("a program is running; stop it first")
         reason = self._not_ready_reason()
         if reason is not None:
-            return False, self._refuse("requests_refused", f"refused: {reason}")
+            return False, self._refuse_request(reason)
         try:
             spec = draw_out_spec(values)
         except RequestRefused as refusal:
-            return False, self._refuse("requests_refused", f"refused: {refusal}")
+            return False, self._refuse_request(refusal)
         v = values
         draw = DrawOut(spec, self.config.max_energy_j, self.config.min_energy_j)
         self.job = DrawOutJob(draw, self.permit,
@@ -417,21 +421,21 @@ class PlannerNode(Node):
         if self.job is not None and not from_job:
             # A blow asked for by another way (the handle's button) would come without the
             # manipulator's permit: the job's own blows only.
-            return False, self._refuse("requests_refused", "refused: a draw-out job is running; stop it first")
+            return False, self._refuse_request("a draw-out job is running; stop it first")
         if self.running:
-            return False, self._refuse("requests_refused", "refused: a program is running; stop it first")
+            return False, self._refuse_request("a program is running; stop it first")
         busy_s = self.other_writers.busy_for_s(time.monotonic())
         if busy_s > 0.0:
-            return False, self._refuse(
-                "requests_refused", f"refused: another node ({self.other_writer_names}) is sending "
+            return False, self._refuse_request(
+                f"another node ({self.other_writer_names}) is sending "
                 f"references on {Topics.REFERENCE} (the handle wins); try again in {busy_s:.1f} s")
         reason = self._not_ready_reason()
         if reason is not None:
-            return False, self._refuse("requests_refused", f"refused: {reason}")
+            return False, self._refuse_request(reason)
         try:
             event = program.start(self.last_sample)
         except RequestRefused as refusal:
-            return False, self._refuse("requests_refused", f"refused: {refusal}")
+            return False, self._refuse_request(refusal)
         self.program = program
         self.report.count("strikes_accepted")
         self._handle(event)
@@ -442,7 +446,7 @@ class PlannerNode(Node):
             job = draw_out_values(self.values)
         except RequestRefused as refusal:
             response.success = False
-            response.message = self._refuse("requests_refused", f"refused: {refusal}")
+            response.message = self._refuse_request(refusal)
             return response
         if job is not None:
             response.success, response.message = self._start_job(job)
@@ -452,7 +456,7 @@ class PlannerNode(Node):
             program = build_program(self.values, self.config, self.energy_learner, self.lift_learner)
         except RequestRefused as refusal:
             response.success = False
-            response.message = self._refuse("requests_refused", f"refused: {refusal}")
+            response.message = self._refuse_request(refusal)
             return response
         response.success, response.message = self._start(program)
         self.publish_diagnostics()

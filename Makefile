@@ -18,7 +18,7 @@ SOURCES := $(shell find src -type f \( -name '*.py' -o -name 'package.xml' -o -n
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 export MPLBACKEND ?= Agg
 
-.PHONY: setup browser layers test run bench faults docs results-doc tune robustness clean help hmi-screenshots
+.PHONY: setup browser postgres layers test run bench faults docs results-doc tune robustness clean help hmi-screenshots
 
 help:
 	@sed -n '2,8p' Makefile
@@ -47,6 +47,46 @@ browser:
 		exit 1; \
 	fi
 
+# The records tests (test/test_records_*.py) run against SQLite and a real PostgreSQL server:
+# as root (as CI runs), make test installs postgresql when it is missing and starts a private
+# cluster in build/pg, run by the postgres user, on a Unix socket in build/pg-run only (no TCP
+# port), and writes its URL to build/postgres-url.  Where the postgres user cannot reach build/
+# (a checkout under /root) or the socket's path would be too long, the cluster lives in
+# /tmp/hammer-pg-<hash of this directory> instead.  Idempotent: a running cluster is kept.
+# Not root: nothing is started, and the tests use a server only if build/postgres-url names one.
+PG_URL_FILE := build/postgres-url
+PG_DATABASE := records
+postgres:
+	@if [ "$$(id -u)" != 0 ]; then exit 0; fi; \
+	bin=$$(ls -d /usr/lib/postgresql/*/bin 2>/dev/null | sort -V | tail -1); \
+	if [ ! -x "$$bin/initdb" ]; then \
+		echo "apt-get install postgresql (for the records tests)"; mkdir -p build; \
+		(apt-get update -q && DEBIAN_FRONTEND=noninteractive apt-get install -y -q postgresql) \
+			>build/apt-postgres.out 2>&1 || { cat build/apt-postgres.out; exit 1; }; \
+		bin=$$(ls -d /usr/lib/postgresql/*/bin | sort -V | tail -1); \
+	fi; \
+	as_pg() { (cd / && su postgres -s /bin/sh -c "$$1"); }; \
+	mkdir -p build; base="$(CURDIR)/build"; \
+	if ! as_pg "test -x '$$base'" || [ $${#base} -gt 80 ]; then \
+		base="/tmp/hammer-pg-$$(echo '$(CURDIR)' | md5sum | cut -c1-8)"; mkdir -p "$$base"; \
+	fi; \
+	data="$$base/pg"; run="$$base/pg-run"; \
+	mkdir -p "$$data" "$$run" && chown postgres "$$data" "$$run" && chmod 700 "$$data"; \
+	if [ ! -f "$$data/PG_VERSION" ]; then \
+		as_pg "$$bin/initdb -D '$$data' -U postgres -A trust --no-sync" >"$$run/initdb.out" 2>&1 \
+			|| { cat "$$run/initdb.out"; exit 1; }; \
+	fi; \
+	if ! as_pg "$$bin/pg_ctl -D '$$data' status" >/dev/null 2>&1; then \
+		echo "postgres: starting the tests' cluster ($$data, socket in $$run)"; \
+		as_pg "$$bin/pg_ctl -D '$$data' -l '$$run/server.log' -w -t 60 \
+			-o \"-c listen_addresses='' -c unix_socket_directories='$$run'\" start" >/dev/null \
+			|| { cat "$$run/server.log"; exit 1; }; \
+	fi; \
+	if [ -z "$$(as_pg "psql -h '$$run' -U postgres -tAc \"SELECT 1 FROM pg_database WHERE datname = '$(PG_DATABASE)'\"")" ]; then \
+		as_pg "$$bin/createdb -h '$$run' -U postgres $(PG_DATABASE)" || exit 1; \
+	fi; \
+	echo "postgresql+psycopg://postgres@/$(PG_DATABASE)?host=$$run" >$(PG_URL_FILE)
+
 $(VPY):
 	$(PYTHON) -m venv $(VENV)
 
@@ -65,7 +105,7 @@ $(BUILD_STAMP): $(REQ_STAMP) $(SOURCES)
 # pytest exits 5 when it collects no test; make treats any non-zero exit as failure.  Each
 # test has a hard time limit (HAMMER_TEST_TIMEOUT_S, default 600 s) and, with CI set, a
 # skipped test fails (test/conftest.py).  No standard input: nothing may wait on it.
-test: setup browser layers
+test: setup browser postgres layers
 	$(VPY) -m pytest -q $(PYTEST_ARGS) </dev/null
 
 run: setup
@@ -76,7 +116,7 @@ run: setup
 # first and fails when either fails.
 MYPY_RUNTIME := src/hammer_msgs_py/hammer_msgs_py src/hammer_plant/hammer_plant src/hammer_sensors/hammer_sensors \
 	src/hammer_control/hammer_control/controller src/hammer_control/hammer_control/planner \
-	src/hammer_control/hammer_control/hmi
+	src/hammer_control/hammer_control/hmi src/hammer_control/hammer_control/records
 layers: setup
 	@echo "lint-imports (.importlinter)"
 	@PYTHONPATH=$(SRC_PATH) $(VENV)/bin/lint-imports --no-cache .importlinter

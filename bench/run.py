@@ -21,8 +21,8 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 ORDER = ("bench_plant", "bench_control", "bench_sensors", "bench_estop", "bench_graph",
-         "bench_recorder", "bench_realtime", "bench_cell_strike", "bench_hmi", "bench_veth",
-         "bench_fuzz")
+         "bench_recorder", "bench_realtime", "bench_cell_strike", "bench_cli_load", "bench_hmi",
+         "bench_veth", "bench_fuzz", "bench_startup")
 
 
 def _utc_now() -> str:

@@ -54,8 +54,24 @@ def pytest_configure(config):
         os.environ["HAMMER_TEST_DOMAIN"] = str(claim_free_domain())
     os.environ["ROS_DOMAIN_ID"] = os.environ["HAMMER_TEST_DOMAIN"]
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    # As a node's process does at start: the localhost profile for this process's own
+    # participants (every one, whichever test makes the first) and its children's.
+    from hammer_msgs_py.runtime import apply_fastdds_profile
+
+    apply_fastdds_profile()
     os.environ.setdefault("RCUTILS_LOGGING_BUFFERED_STREAM", "1")
     os.environ.setdefault("MPLBACKEND", "Agg")
+    # The run's own config and state folders: the page's accounts file and the records
+    # database default under them, so a test never reads or writes the user's (and an
+    # account left by one test never puts another test's page behind a log-in).
+    if "HAMMER_TEST_HOME" not in os.environ:
+        import tempfile
+
+        home = tempfile.mkdtemp(prefix="hammer_test_home_")
+        os.environ["HAMMER_TEST_HOME"] = home
+        os.environ["XDG_CONFIG_HOME"] = os.path.join(home, "config")
+        os.environ["XDG_STATE_HOME"] = os.path.join(home, "state")
+        os.environ.pop("HAMMER_RECORDS_URL", None)
     # This run's own marker (never a parent run's), inherited by every process it starts.
     os.environ[RUN_MARKER_ENV] = f"{os.getpid()}-{time.time_ns()}"
     # The real stderr (capture is suspended while plugins are configured): what a timed-out

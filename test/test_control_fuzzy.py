@@ -144,3 +144,28 @@ def test_tuner_quantises_and_scales(surface):
     for bad in (math.nan, math.inf, -1.0):
         with pytest.raises(ValueError):
             FuzzyGainTuner(bad, 10.0, 1.0, 1.0, 1.0, surface=surface)
+
+
+def test_exact_inference_on_two_threads_at_once_gives_each_its_own_answer():
+    """The centroid keeps its work arrays between calls: one per thread, so two callers at
+    once (a campaign's threads) never see each other's aggregates."""
+    import threading
+
+    rng = np.random.default_rng(7)
+    inputs = [rng.uniform(-3.5, 3.5, (2, 400)) for _ in range(2)]
+    alone = [exact_inference(e, ec) for e, ec in inputs]
+    together: list = [None, None]
+
+    def run(k: int) -> None:
+        for _ in range(20):
+            together[k] = exact_inference(*inputs[k])
+            if not np.array_equal(together[k], alone[k]):
+                return
+
+    threads = [threading.Thread(target=run, args=(k,)) for k in range(2)]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join()
+    assert all(np.array_equal(together[k], alone[k]) for k in range(2))
+    assert not np.array_equal(alone[0], alone[1])

@@ -140,8 +140,10 @@ def refused_alike(page: Page, client: CellClient, before: dict, **fields: str) -
 @pytest.mark.slow
 def test_operator_page_drives_the_realtime_cell(processes, client, tmp_path):
     shots = Path(os.environ.get("HAMMER_HMI_SCREENSHOTS", tmp_path))
-    # The cell's defaults, but any free port for the page: another cell may hold 8080.
-    processes.ros2_run("hammer_control", "cell", "--realtime", "--ros-args", "-p", "port:=0")
+    # The cell's defaults, but any free port for the page (another cell may hold 8080), and
+    # no accounts file: the open page, whatever accounts this machine's user has made.
+    processes.ros2_run("hammer_control", "cell", "--realtime", "--ros-args", "-p", "port:=0",
+                       "-p", f"accounts_file:={tmp_path / 'no-accounts.json'}")
     url = page_url(client)
     wait_until_up(client)
     with browser.chromium() as driver:

@@ -19,7 +19,8 @@ SRC = ROOT / "src"
 VENV_BIN = Path(sys.executable).parent
 PACKAGE_DIRS = [SRC / name / name for name in
                 ("hammer_msgs_py", "hammer_plant", "hammer_sensors", "hammer_control")]
-RUNTIME_DIRS = [SRC / "hammer_control" / "hammer_control" / role for role in ("controller", "planner", "hmi")]
+RUNTIME_DIRS = [SRC / "hammer_control" / "hammer_control" / role
+                for role in ("controller", "planner", "hmi", "records")]
 # File names every package may repeat: they name a role in Python, not a module's content.
 GENERIC_NAMES = {"__init__.py", "__main__.py"}
 

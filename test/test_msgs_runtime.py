@@ -126,6 +126,16 @@ def test_bad_realtime_priority_refuses_to_start_a_node(monkeypatch, capsys, text
     assert f"HAMMER_RT_PRIORITY={text!r}" in capsys.readouterr().err
 
 
+# For a child process's code (after ``from hammer_msgs_py import runtime``): ``spinning`` is
+# set once run_node starts to spin, just after it has set the scheduling policy.
+TELL_WHEN_SPINNING = ("spinning = threading.Event()\n"
+                      "spin = runtime.spin_until_shutdown\n"
+                      "def spin_and_tell(*args, **kwargs):\n"
+                      "    spinning.set()\n"
+                      "    return spin(*args, **kwargs)\n"
+                      "runtime.spin_until_shutdown = spin_and_tell\n")
+
+
 def test_control_path_nodes_take_sched_fifo_by_default_where_permitted(tmp_path):
     """As ros2_control's controller manager: the controller asks for SCHED_FIFO 50 unless
     $HAMMER_RT_PRIORITY says otherwise; the planner (off the control path) never does."""
@@ -138,13 +148,7 @@ def test_control_path_nodes_take_sched_fifo_by_default_where_permitted(tmp_path)
     # The report waits for the node to start spinning (run_node sets the policy just before),
     # however long a loaded machine takes to get there: no fixed sleep to race.
     code = ("import os, sys, threading\n"
-            "from hammer_msgs_py import runtime\n"
-            "spinning = threading.Event()\n"
-            "spin = runtime.spin_until_shutdown\n"
-            "def spin_and_tell(*args, **kwargs):\n"
-            "    spinning.set()\n"
-            "    return spin(*args, **kwargs)\n"
-            "runtime.spin_until_shutdown = spin_and_tell\n"
+            "from hammer_msgs_py import runtime\n" + TELL_WHEN_SPINNING +
             "def report():\n"
             "    spinning.wait(50.0)\n"
             "    main_thread = threading.main_thread().native_id  # the policy is per thread\n"

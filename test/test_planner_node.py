@@ -272,8 +272,14 @@ def test_refusals_are_counted_on_diagnostics(cell, executor):
     assert not planner.set_parameters([Parameter("energy_j", value=60e3)])[0].successful
     assert not call_service(executor, probe.strike, Trigger.Request()).success  # no state yet
     planner.publish_diagnostics()
-    assert spin_until(executor, lambda: any(s.name.startswith("planner") for m in received for s in m.status))
-    status = next(s for m in received for s in m.status if s.name.startswith("planner"))
+    # The node's first report (sent as it was built) may come first: the one after the
+    # refusals names the latest of them.
+    def after_refusals():
+        return [s for m in received for s in m.status
+                if s.name.startswith("planner") and "no state" in status_counters(s).get("last_refusal", "")]
+
+    assert spin_until(executor, lambda: after_refusals())
+    status = after_refusals()[0]
     values = status_counters(status)
     assert int(values["requests_refused"]) == 2 and int(values["parameters_refused"]) == 1
     assert "no state" in values["last_refusal"]

@@ -14,7 +14,10 @@ setup(
         ('share/' + package_name + '/config', glob('config/*.yaml')),
     ],
     # The operator page's files (HTML, JS, CSS, the vendored plot library and its licence).
-    package_data={package_name: ['hmi/static/*.*', 'hmi/static/vendor/*/*']},
+    package_data={package_name: ['hmi/static/*.*', 'hmi/static/vendor/*/*',
+                                 # the records database's migrations (alembic reads them from files)
+                                 'records/migrations/*.py', 'records/migrations/*.mako',
+                                 'records/migrations/versions/*.py']},
     install_requires=['setuptools'],
     zip_safe=True,
     maintainer='Forging cell maintainers',
@@ -28,7 +31,9 @@ setup(
             'cell = hammer_control.lab.cell_command:main',
             'cellctl = hammer_control.hmi.cellctl:main',
             'control_stack = hammer_control.controller.control_stack:main',
-            'hmi = hammer_control.hmi.node:main'
+            'hmi = hammer_control.hmi.node:main',
+            'records = hammer_control.records.records_node:main',
+            'hmi_accounts = hammer_control.hmi.accounts_cli:main'
         ],
     },
 )

@@ -10,6 +10,8 @@ setup(
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
     ],
+    # The Fast DDS participant profile every process of the project starts with (runtime.py).
+    package_data={package_name: ['fastdds_profile.xml', 'fastdds_profile_localhost.xml']},
     install_requires=['setuptools'],
     zip_safe=True,
     maintainer='Forging cell maintainers',

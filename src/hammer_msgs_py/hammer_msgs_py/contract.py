@@ -12,6 +12,7 @@ from hammer_msgs_py.adapters import (AdcFrame, BarProfile, BlowReport, Controlle
                        InterlockStatus, JoyInput, ManipulatorMove, ManipulatorReady,
                        ManipulatorState, PlantPressures, ReferenceTrajectory, ValveCommand)
 from hammer_msgs_py.names import Services, Topics
+from hammer_msgs_py.records_messages import AuditEntry, JobEvent
 
 
 @dataclass(frozen=True)
@@ -50,7 +51,7 @@ TOPICS: tuple[TopicSpec, ...] = (
     TopicSpec(Topics.CONTROLLER_STATUS, "std_msgs/msg/Float64MultiArray", "sample",
               "per label (see below)", "controller", "recorder, HMI", ControllerStatus),
     TopicSpec(Topics.BLOWS, "std_msgs/msg/Float64MultiArray", "event",
-              "per label (see below)", "planner", "manipulator, HMI, recorder", BlowReport),
+              "per label (see below)", "planner", "manipulator, HMI, recorder, records", BlowReport),
     TopicSpec(Topics.PLANT_TRUTH, "sensor_msgs/msg/JointState", "sample",
               "position m, velocity m/s (simulator ground truth)", "plant_sim",
               "evaluation only, never the controller", HammerState),
@@ -77,10 +78,18 @@ TOPICS: tuple[TopicSpec, ...] = (
     TopicSpec(Topics.PLANT_BAR, "std_msgs/msg/Float64MultiArray", "reference",
               "2-D: sections x (centre_m, length_m, a_m, b_m) after a header (see BarProfile)",
               "plant_sim (with a bar)", "manipulator_sim (its compliance), evaluation only", BarProfile),
+    # Records, not the cell's signals: kept by the records node's database, not in a bag by
+    # default (a job id is new every run, and a recorded run's bag stays what it was).
+    TopicSpec(Topics.JOBS, "std_msgs/msg/String", "event",
+              "one JSON object: a JobEvent (a program started / ended; docs/RECORDS.md)", "planner",
+              "records, HMI", JobEvent, cell_topic=False),
+    TopicSpec(Topics.AUDIT, "std_msgs/msg/String", "event",
+              "one JSON object: an AuditEntry (an operator command accepted / refused; docs/RECORDS.md)",
+              "controller, planner, hmi", "records, HMI", AuditEntry, cell_topic=False),
     TopicSpec(Topics.JOY, "sensor_msgs/msg/Joy", "joy", "axes [-1, 1], buttons 0/1",
               "a joystick or handle driver", "handle_teleop", JoyInput),
     TopicSpec(Topics.DIAGNOSTICS, "diagnostic_msgs/msg/DiagnosticArray", "diagnostics",
-              "level OK/WARN/ERROR, counters", "every node", "HMI, recorder"),
+              "level OK/WARN/ERROR, counters", "every node", "HMI, recorder, records"),
     TopicSpec(Topics.CLOCK, "rosgraph_msgs/msg/Clock", "clock", "s (simulation time)",
               "plant_sim in simulation, play --clock", "every node with use_sim_time"),
 )

@@ -87,6 +87,8 @@ class Topics:
     MANIPULATOR_READY = f"{NAMESPACE}/manipulator/ready"
     MANIPULATOR_COMMAND = f"{NAMESPACE}/manipulator/command"
     PLANT_BAR = f"{NAMESPACE}/plant/bar"
+    JOBS = f"{NAMESPACE}/planner/jobs"
+    AUDIT = f"{NAMESPACE}/audit"
     JOY = "/joy"
     DIAGNOSTICS = "/diagnostics"
     CLOCK = "/clock"
@@ -123,3 +125,4 @@ class Nodes:
     PLAYER = "player"
     HMI = "hmi"
     MANIPULATOR_SIM = "manipulator_sim"
+    RECORDS = "records"

@@ -12,6 +12,7 @@ from __future__ import annotations
 from hammer_msgs_py.clock_offset import clock_tolerance_spec
 from hammer_msgs_py.names import Nodes, RAM_HEIGHT_MAX_M
 from hammer_msgs_py.parameters import ParamSpec, register
+from hammer_msgs_py.records_messages import MAX_LABEL_CHARS, label_problem
 
 PLANNER_PROGRAMS = ("single", "continuous", "forge_to_pass", "pass_schedule", "draw_out")
 # A ceiling on the parameter, above any hammer of this class (production hammers of the
@@ -22,6 +23,10 @@ MAX_BLOW_RATE_PER_MIN = 150.0
 
 def _positive(value: float) -> str | None:
     return None if value > 0.0 else "must be > 0 (above the anvil)"
+
+
+def _record_label(value: str) -> str | None:
+    return label_problem(value, MAX_LABEL_CHARS)
 
 
 PLANNER_PARAMS = register(Nodes.PLANNER, (
@@ -39,6 +44,11 @@ PLANNER_PARAMS = register(Nodes.PLANNER, (
     ParamSpec("min_energy_j", 0.0, "forge to pass: lightest blow allowed", "J", min=0.0, max=100e3),
     ParamSpec("max_energy_j", 30000.0, "forge to pass: heaviest blow allowed", "J", min=1.0, max=100e3),
     ParamSpec("pass_schedule_file", "", "pass schedule YAML (program pass_schedule)"),
+    # Set by the operator before a job; each job's record carries them (docs/RECORDS.md).
+    ParamSpec("part_id", "", f"the part being forged, for its record (printable, at most {MAX_LABEL_CHARS} "
+              "characters)", check=_record_label),
+    ParamSpec("steel", "", f"the steel grade of the part, for its record (printable, at most {MAX_LABEL_CHARS} "
+              "characters)", check=_record_label),
     ParamSpec("calibration_file", "", "energy model calibration YAML from commissioning ('' = nominal)",
               read_only=True),
     ParamSpec("supply_pressure_pa", 14.0e6, "accumulator supply pressure the model assumes", "Pa",

@@ -2,6 +2,10 @@
 
 rclpy and the ROS message packages are imported inside the functions that use them (marked
 "lazy: ROS"), so that this module, its settings and checks, loads without ROS.
+
+Importing it points Fast DDS at the project's participant profile (:func:`apply_fastdds_profile`),
+so every process of the project, and every child it starts, discovers and forgets nodes on
+the same short lease.
 """
 from __future__ import annotations
 
@@ -10,15 +14,19 @@ import contextlib
 import fcntl
 import functools
 import gc
+import math
 import os
 import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import time
+import xml.etree.ElementTree as ElementTree
 from contextlib import contextmanager
+from pathlib import Path
 from types import FrameType
-from typing import IO, TYPE_CHECKING, Any, Callable, Iterable, Iterator, Sequence, TypeVar
+from typing import IO, TYPE_CHECKING, Any, Callable, Iterable, Iterator, MutableMapping, Sequence, TypeVar
 
 from hammer_msgs_py.diagnostics import DiagnosticReport, to_array
 from hammer_msgs_py.errors import ContractError
@@ -29,6 +37,7 @@ if TYPE_CHECKING:  # annotations only: the module loads without ROS
     from rclpy.context import Context
     from rclpy.executors import Executor
     from rclpy.node import Node
+    from rclpy.timer import Timer
 
 NodeT = TypeVar("NodeT", bound="Node")
 
@@ -36,7 +45,8 @@ ROS_ARGS_EPILOG = (
     "ROS arguments follow --ros-args, e.g. --ros-args -p name:=value, "
     "--params-file FILE, -r __node:=NAME, -p use_sim_time:=true.  "
     "Environment: HAMMER_RT_PRIORITY=N runs the node under SCHED_FIFO at priority N (0: "
-    "normal scheduling; the control path's default is 50 where permitted); "
+    "normal scheduling; the control path's default is 50 where permitted), its other "
+    "threads (the middleware's) just below unless HAMMER_RT_THREADS=main; "
     "HAMMER_CPU_AFFINITY=1 keeps it on CPU 1 (put a loop's nodes on one core); "
     "HAMMER_EXECUTOR=single selects SingleThreadedExecutor.")
 
@@ -48,6 +58,12 @@ EXECUTOR_ENV = "HAMMER_EXECUTOR"
 DEFAULT_EXECUTOR = "events"
 # HAMMER_RT_PRIORITY=N (1-99) runs a node under SCHED_FIFO at priority N, where permitted.
 RT_PRIORITY_ENV = "HAMMER_RT_PRIORITY"
+# HAMMER_RT_THREADS=main puts only the main thread under SCHED_FIFO, the other threads
+# keeping the normal policy (the default, "all", puts them just below it: see
+# MIDDLEWARE_RT_PRIORITY_BELOW_MAIN); for a process whose other threads must not run at
+# realtime priority, and to measure the difference (bench/bench_cli_load.py).
+RT_THREADS_ENV = "HAMMER_RT_THREADS"
+RT_THREADS_CHOICES = ("all", "main")
 # HAMMER_CPU_AFFINITY=1 (or 2,3) keeps a node and all its threads on those CPUs.  The nodes
 # of one loop on one core answer faster than spread over two: a wake-up on the other core
 # costs an inter-processor interrupt, dear on a virtual machine (docs/ARCHITECTURE.md).
@@ -79,7 +95,9 @@ CONTROL_PATH_RT_PRIORITY = 50
 
 def realtime_priority_setting(default: int = 0) -> int:
     """$HAMMER_RT_PRIORITY (0 = normal scheduling), or ``default`` when unset; ValueError
-    with the reason when it is not a whole number in 0-99."""
+    with the reason when it is not a whole number in 0-99 (or $HAMMER_RT_THREADS is not one
+    of RT_THREADS_CHOICES: both are refused wherever a node reads its priority)."""
+    realtime_threads_setting()
     text = os.environ.get(RT_PRIORITY_ENV, "")
     if not text.strip():
         return default
@@ -90,6 +108,14 @@ def realtime_priority_setting(default: int = 0) -> int:
     if not 0 <= value <= 99:
         raise ValueError(f"{RT_PRIORITY_ENV}={text!r}: expected a whole number 0-99 (0 = normal scheduling)")
     return value
+
+
+def realtime_threads_setting() -> str:
+    """$HAMMER_RT_THREADS, "all" when unset; ValueError with the reason if not a choice."""
+    text = os.environ.get(RT_THREADS_ENV, "").strip() or RT_THREADS_CHOICES[0]
+    if text not in RT_THREADS_CHOICES:
+        raise ValueError(f"{RT_THREADS_ENV}={text!r}: expected one of {', '.join(RT_THREADS_CHOICES)}")
+    return text
 
 
 def apply_realtime_priority(priority: int | None = None) -> bool:
@@ -106,6 +132,39 @@ def apply_realtime_priority(priority: int | None = None) -> bool:
     except (AttributeError, PermissionError, OSError):
         return False
     return True
+
+
+# Under SCHED_FIFO the process's other threads (Fast DDS's receive and event threads, rmw's
+# graph listener, made at rclpy init) run this much below its main thread: above every
+# normal-priority process, so the loop's samples and states do not wait behind a `ros2`
+# command starting up beside the cell (docs/DEPLOYMENT.md, "The control box beside a
+# person's command line"), and below the main thread, so that discovering such a command
+# inside this process never runs ahead of the loop's own callbacks.
+MIDDLEWARE_RT_PRIORITY_BELOW_MAIN = 1
+
+
+def apply_realtime_priority_to_process(priority: int) -> bool:
+    """SCHED_FIFO for every thread of this process: the calling thread at ``priority``, the
+    others (threads started so far) MIDDLEWARE_RT_PRIORITY_BELOW_MAIN below it; False (and
+    nothing changed) if not allowed or ``priority`` is 0.  Threads started later inherit
+    their starter's."""
+    if not apply_realtime_priority(priority):
+        return False
+    others = max(1, min(priority, 99) - MIDDLEWARE_RT_PRIORITY_BELOW_MAIN)
+    caller = threading.get_native_id()
+    for tid in process_thread_ids():
+        if tid != caller:
+            with contextlib.suppress(OSError):   # it ended meanwhile
+                os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(others))
+    return True
+
+
+def process_thread_ids() -> list[int]:
+    """The kernel thread ids of this process (Linux /proc; only the caller's elsewhere)."""
+    try:
+        return [int(entry) for entry in os.listdir("/proc/self/task")]
+    except OSError:
+        return [threading.get_native_id()]
 
 
 def parse_cpu_list(text: str) -> set[int]:
@@ -146,9 +205,13 @@ def quiet_garbage_collector() -> None:
 
 
 def enter_realtime(priority: int) -> bool:
-    """After start-up: SCHED_FIFO at ``priority`` (0: none) with the collector quiet, where
+    """After start-up: SCHED_FIFO at ``priority`` (0: none) for the calling thread and just
+    below it for the process's other threads (:func:`apply_realtime_priority_to_process`;
+    the calling thread only with $HAMMER_RT_THREADS=main), with the collector quiet, where
     permitted; otherwise only the start-up objects frozen.  True if SCHED_FIFO was taken."""
-    if apply_realtime_priority(priority):
+    every_thread = realtime_threads_setting() == "all"
+    if (apply_realtime_priority_to_process(priority) if every_thread
+            else apply_realtime_priority(priority)):
         quiet_garbage_collector()
         return True
     freeze_start_up_objects()
@@ -232,6 +295,120 @@ class StopRequest:
         signal.signal(signum, signal.SIG_DFL)
 
 
+# The project's Fast DDS participant profile (docs/DEPLOYMENT.md, "Discovery's timing"): a
+# 2 s lease, so that a killed node leaves every graph within 2 s instead of Fast DDS's 20 s,
+# and an announcement every 0.25 s, which bounds how long a new participant waits to hear
+# from every running one (the start-up name check waits that long). Jazzy's Fast DDS (2.14)
+# reads the file this variable names once per process, when the first participant is made;
+# unset, it reads DEFAULT_FASTRTPS_PROFILES.xml from the working directory if there is one.
+FASTDDS_PROFILE_ENV = "FASTRTPS_DEFAULT_PROFILES_FILE"
+FASTDDS_WORKING_DIR_PROFILE = "DEFAULT_FASTRTPS_PROFILES.xml"
+FASTDDS_PROFILE = Path(__file__).with_name("fastdds_profile.xml")
+# For ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST: rmw_fastrtps replaces a profile's transports
+# for that range (shared memory and UDPv4), and the shared-memory transport stalls the loop
+# when someone's command line joins (docs/DEPLOYMENT.md), so such a process is started with
+# this profile, which sets up what rmw would for LOCALHOST over UDPv4 alone, and the range
+# SYSTEM_DEFAULT, which leaves a profile as it is.
+FASTDDS_PROFILE_LOCALHOST = Path(__file__).with_name("fastdds_profile_localhost.xml")
+DISCOVERY_RANGE_ENV = "ROS_AUTOMATIC_DISCOVERY_RANGE"
+STATIC_PEERS_ENV = "ROS_STATIC_PEERS"
+FASTDDS_DEFAULT_ANNOUNCEMENT_S = 3.0   # Fast DDS's own, for a profile that sets none
+FASTDDS_DEFAULT_LEASE_S = 20.0
+
+
+def fastdds_profile_in_effect(environ: MutableMapping[str, str] | None = None) -> Path | None:
+    """The profile file Fast DDS will read in this environment: the one the variable names
+    (when not empty), else a DEFAULT_FASTRTPS_PROFILES.xml in the working directory; None
+    for none (Fast DDS's defaults)."""
+    environ = os.environ if environ is None else environ
+    named = environ.get(FASTDDS_PROFILE_ENV, "").strip()
+    if named:
+        return Path(named)
+    if os.path.isfile(FASTDDS_WORKING_DIR_PROFILE):
+        return Path(FASTDDS_WORKING_DIR_PROFILE).resolve()
+    return None
+
+
+def is_project_profile(path: Path) -> bool:
+    """Whether ``path`` is one of the project's profiles (this copy's, or another install's
+    or checkout's: a child process may run from another tree than its parent)."""
+    return path.name in (FASTDDS_PROFILE.name, FASTDDS_PROFILE_LOCALHOST.name) \
+        and path.parent.name == FASTDDS_PROFILE.parent.name
+
+
+def apply_fastdds_profile(environ: MutableMapping[str, str] | None = None) -> Path:
+    """Name the project's profile in FASTRTPS_DEFAULT_PROFILES_FILE unless the user chose a
+    profile of their own (:func:`fastdds_profile_in_effect`): the user's choice wins, range
+    and all. For ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST the profile is the localhost one and
+    the range becomes SYSTEM_DEFAULT (see FASTDDS_PROFILE_LOCALHOST); a process started with
+    those two (a child of one) keeps them. Returns the file Fast DDS will read."""
+    environ = os.environ if environ is None else environ
+    chosen = fastdds_profile_in_effect(environ)
+    if chosen is not None and not is_project_profile(chosen):
+        return chosen
+    discovery_range = environ.get(DISCOVERY_RANGE_ENV, "").strip().upper()
+    already_localhost = chosen is not None and chosen.name == FASTDDS_PROFILE_LOCALHOST.name
+    # OFF (a graph within one process) keeps the profile chosen before: Fast DDS reads one
+    # file per process, at its first participant, whatever the later ones are given.
+    # With static peers (other hosts, by unicast) LOCALHOST is left to rmw: the localhost
+    # profile reaches nothing beyond the loopback.
+    static_peers = bool(environ.get(STATIC_PEERS_ENV, "").strip())
+    localhost = (discovery_range == "LOCALHOST" and not static_peers) or (
+        discovery_range in ("SYSTEM_DEFAULT", "OFF") and already_localhost)
+    profile = FASTDDS_PROFILE_LOCALHOST if localhost else FASTDDS_PROFILE
+    if localhost and discovery_range == "LOCALHOST":
+        environ[DISCOVERY_RANGE_ENV] = "SYSTEM_DEFAULT"
+    environ[FASTDDS_PROFILE_ENV] = str(profile)
+    return profile
+
+
+# At import: every process of the project imports this module before it starts rclpy
+# (whichever call starts it), so the profile is in its environment, and in its children's.
+apply_fastdds_profile()
+
+
+def announcement_period_s(profile: Path | None) -> float:
+    """How often a participant made with ``profile`` announces itself (s): see
+    :func:`discovery_duration_s`."""
+    return discovery_duration_s(profile, "leaseAnnouncement", FASTDDS_DEFAULT_ANNOUNCEMENT_S)
+
+
+def lease_duration_s(profile: Path | None) -> float:
+    """How long after its last announcement a participant made with ``profile`` is taken
+    for gone (s): see :func:`discovery_duration_s`."""
+    return discovery_duration_s(profile, "leaseDuration", FASTDDS_DEFAULT_LEASE_S)
+
+
+def discovery_duration_s(profile: Path | None, tag: str, default_s: float) -> float:
+    """The ``tag`` duration of the default participant profile's discovery settings in
+    ``profile`` (s); ``default_s`` (Fast DDS's own) if it sets none or the file cannot be read
+    (Fast DDS then uses its defaults too), inf if the value is not a number."""
+    if profile is None:
+        return default_s
+    try:
+        root = ElementTree.parse(profile).getroot()
+    except (OSError, ElementTree.ParseError):
+        return default_s
+    for participant in _xml_elements(root, "participant"):
+        if participant.get("is_default_profile", "").strip().lower() != "true":
+            continue
+        for duration in _xml_elements(participant, tag):
+            try:
+                return sum(float(child.text or 0) * (1e-9 if _xml_tag(child) == "nanosec" else 1.0)
+                           for child in duration if _xml_tag(child) in ("sec", "nanosec"))
+            except ValueError:   # DURATION_INFINITY and the like
+                return math.inf
+    return default_s
+
+
+def _xml_tag(element: ElementTree.Element) -> str:
+    return element.tag.rsplit("}", 1)[-1]   # without the XML namespace
+
+
+def _xml_elements(root: ElementTree.Element, tag: str) -> list[ElementTree.Element]:
+    return [e for e in root.iter() if _xml_tag(e) == tag]
+
+
 def init_context(args: list[str] | None = None, **kwargs: Any) -> None:
     """``rclpy.init(args, **kwargs)``; ROS arguments rcl cannot use (a --params-file that is
     not valid YAML, a malformed -p) are refused as a ContractError with rcl's reason."""
@@ -239,13 +416,12 @@ def init_context(args: list[str] | None = None, **kwargs: Any) -> None:
     import rclpy
     from rclpy.impl.implementation_singleton import rclpy_implementation
 
+    apply_fastdds_profile()   # again: the environment may have changed since the import
     try:
         rclpy.init(args=args, **kwargs)
     except rclpy_implementation.RCLError as err:
         raise _refused_ros_args(args, err) from None
 
-
-DISCOVERY_RANGE_ENV = "ROS_AUTOMATIC_DISCOVERY_RANGE"
 
 
 @contextlib.contextmanager
@@ -369,13 +545,56 @@ def parse_args(prog: str, description: str, argv: Sequence[str] | None,
     return parser.parse_args(user_args), argv
 
 
-# Start-up check for a node name already on the graph: how long to look. Discovery over
-# localhost usually takes under 0.1 s, but a new process saw a running controller only after
-# 1.6-1.9 s in some runs on the loaded 2-core machine (five node processes up), and each
-# process's node names arrive on their own (so "the graph stopped changing" is no sign that
-# it is complete: that missed a running controller). A name taken later than this is still
-# caught at run time as a second writer (hammer_msgs_py.writers).
+# Start-up check for a node name already on the graph. A running participant answers a new
+# one at its next announcement, not at once (measured: with a 30 s announcement period a
+# newcomer heard from none of seven running participants within 6 s), so one announcement
+# period of the profile in effect after the probe's participant is made, and a margin
+# (name_check_window_s), every running participant has been heard from. Its node names then
+# come with endpoint discovery. So the check looks until all of these hold:
+# - the window has passed, counted in time this process ran: each turn of its loop counts at
+#   most NAME_CHECK_TURN_MAX_S, so on a machine loaded enough to hold the process back, where
+#   discovery's own work is late as well, the window stretches with it;
+# - no participant it knows is still without node names (its discovery-info writer on the
+#   graph, none of its nodes yet), for at most NODE_NAMES_WAIT_S each (one with no node);
+# - no participant has newly appeared for NAME_CHECK_SETTLE_S (discovery still going on).
+# NAME_CHECK_WAIT_S bounds it all. A name taken later than that (a participant starved of CPU,
+# or one with a profile announcing less often) is still caught at run time as a second writer
+# (hammer_msgs_py.writers).
 NAME_CHECK_WAIT_S = 4.0
+# Beyond the announcement period, for the answer's way and its processing: a running node was
+# seen up to 0.28 s after its period (0.25 s) under a load average of 16 on two cores.
+NAME_CHECK_MARGIN_S = 0.35
+NAME_CHECK_TURN_S = 0.02
+NAME_CHECK_TURN_MAX_S = 0.04
+NAME_CHECK_SETTLE_S = 0.3
+NODE_NAMES_WAIT_S = 0.5
+DISCOVERY_INFO_TOPIC = "ros_discovery_info"   # rmw_dds_common's, one writer per participant
+# Every rclpy (and rclcpp) node publishes on these: an endpoint of a participant under a node
+# name shows that its node names have arrived.
+NODE_ENDPOINT_TOPICS = ("/parameter_events", "/rosout")
+UNKNOWN_NODE_NAME = "_NODE_NAME_UNKNOWN_"      # rmw_dds_common's name for an endpoint's node not yet known
+
+
+def name_check_window_s(profile: Path | None = None) -> float:
+    """How long after its participant is made a probe must look before an empty answer
+    means no node of the name runs: one announcement period of ``profile`` (the one in
+    effect by default) and NAME_CHECK_MARGIN_S; inf when the period is not known."""
+    return announcement_period_s(fastdds_profile_in_effect() if profile is None else profile) + NAME_CHECK_MARGIN_S
+
+
+def _participant(gid: Sequence[int]) -> bytes:
+    return bytes(gid[:12])   # an endpoint's gid begins with its participant's GUID prefix
+
+
+def discovered_participants(probe: Node) -> tuple[set[bytes], set[bytes]]:
+    """The participants (GUID prefixes) on ``probe``'s graph, its own included (each one's
+    discovery-info writer is known), and those of them whose node names have not arrived
+    (none of their endpoints is under a node yet)."""
+    participants = {_participant(e.endpoint_gid)
+                    for e in probe.get_publishers_info_by_topic(DISCOVERY_INFO_TOPIC, no_mangle=True)}
+    named = {_participant(e.endpoint_gid) for topic in NODE_ENDPOINT_TOPICS
+             for e in probe.get_publishers_info_by_topic(topic) if e.node_name != UNKNOWN_NODE_NAME}
+    return participants, participants - named
 
 
 def taken_node_names(names: Sequence[str], context: Context | None = None, wait_s: float = NAME_CHECK_WAIT_S,
@@ -385,25 +604,42 @@ def taken_node_names(names: Sequence[str], context: Context | None = None, wait_
 
     A probe node named ``names[0]`` is created, so the process's remapping (``-r
     __node:=NAME``, ``-r __ns:=NS``) applies to it as to the node it stands for; its own name
-    then counts once. It looks for ``wait_s`` (less when a name is found or ``stop`` is
-    requested), and is destroyed before returning.
+    then counts once. It looks until discovery is through (see NAME_CHECK_WAIT_S), at most
+    ``wait_s``, less when a name is found or ``stop`` is requested, and is destroyed before
+    returning.
     """
     import rclpy  # lazy: ROS
 
+    window_s = name_check_window_s()
     probe = rclpy.create_node(names[0], context=context, start_parameter_services=False)
     try:
         namespace = probe.get_namespace()
         wanted = [(probe.get_name(), namespace)] + [(n, namespace) for n in names[1:]]
-        start = time.monotonic()
+        start = last = newest = time.monotonic()
+        ran_s = 0.0                           # the window's time: each turn counts at most NAME_CHECK_TURN_MAX_S
+        known: set[bytes] = set()
+        first_unnamed: dict[bytes, float] = {}   # participant -> when it was first seen without node names
         while True:
             graph = probe.get_node_names_and_namespaces()
             taken = [f"{ns.rstrip('/')}/{n}" for i, (n, ns) in enumerate(wanted)
                      if graph.count((n, ns)) > (1 if i == 0 else 0)]
             if taken:
                 return taken
-            if time.monotonic() - start >= wait_s or (stop is not None and stop.requested):
+            now = time.monotonic()
+            if now - start >= wait_s or (stop is not None and stop.requested):
                 return []
-            time.sleep(0.02)
+            ran_s += min(now - last, NAME_CHECK_TURN_MAX_S)
+            last = now
+            participants, unnamed = discovered_participants(probe)
+            if participants - known:
+                known |= participants
+                newest = now
+            for participant in unnamed:
+                first_unnamed.setdefault(participant, now)
+            waiting = [p for p in unnamed if now - first_unnamed[p] < NODE_NAMES_WAIT_S]
+            if ran_s >= window_s and not waiting and now - newest >= NAME_CHECK_SETTLE_S:
+                return []
+            time.sleep(NAME_CHECK_TURN_S)
     finally:
         probe.destroy_node()
 
@@ -497,8 +733,9 @@ def run_node(make_node: Callable[[argparse.Namespace], Node | list[Node] | tuple
         executor = make_executor(kind=executor_kind)
         for node in nodes:
             executor.add_node(node)
-        # After start-up: the middleware's own threads keep the normal policy (giving them
-        # SCHED_FIFO too did not help in measurement, docs/ARCHITECTURE.md).
+        publish_first_reports(nodes)
+        # After start-up, so that the start-up itself (imports, discovery) does not hold a
+        # core under SCHED_FIFO; the middleware's threads too (enter_realtime).
         default = CONTROL_PATH_RT_PRIORITY if control_path is not None and control_path(nodes[0]) else 0
         priority = realtime_priority_setting(default)
         if not enter_realtime(priority) and priority > 0:
@@ -534,7 +771,55 @@ def attach_diagnostics(node: Node, reports_fn: Callable[[], Iterable[DiagnosticR
         pub.publish(to_array(node.get_clock().now().to_msg(), reports_fn()))
 
     node.create_timer(period_s, publish_now)
+    setattr(node, _FIRST_REPORT_ATTR, (publish_now, pub))   # for publish_first_reports
     return publish_now
+
+
+_FIRST_REPORT_ATTR = "_hammer_first_report"
+
+
+# After a node is built, how long and how often its /diagnostics readers are counted, so that
+# each reader that matches meanwhile gets a report at once (steady time).
+FIRST_REPORT_WATCH_S = 30.0
+FIRST_REPORT_POLL_S = 0.02
+
+
+def publish_first_reports(nodes: Iterable[Node]) -> None:
+    """Publish the /diagnostics report of each of ``nodes`` that has one (attach_diagnostics)
+    now, once the node is built, instead of a period after: a started process says at once
+    that it is up. That report reaches only the readers already matched (the topic keeps no
+    history), and at start-up there are usually none yet; so for FIRST_REPORT_WATCH_S the
+    node also reports whenever its count of readers has grown (looked at every
+    FIRST_REPORT_POLL_S): a watcher that joins then (the cell, the page, ``cellctl status``)
+    hears from it at once. (Not with a matched-event callback: with rclpy's EventsExecutor
+    one made the process crash.) The executables do this (run_node); graphs built
+    in-process keep their timers alone."""
+    from rclpy.clock import Clock, ClockType  # lazy: ROS
+
+    for node in nodes:
+        first = getattr(node, _FIRST_REPORT_ATTR, None)
+        if first is None:
+            continue
+        delattr(node, _FIRST_REPORT_ATTR)
+        publish_now, pub = first
+        publish_now()
+        _report_to_new_readers(node, publish_now, pub, Clock(clock_type=ClockType.STEADY_TIME))
+
+
+def _report_to_new_readers(node: Node, publish_now: Callable[[], None], pub: Any, clock: "Clock") -> None:
+    seen = [pub.get_subscription_count()]
+    until_ns = clock.now().nanoseconds + int(FIRST_REPORT_WATCH_S * 1e9)
+    timer: list[Timer] = []
+
+    def look() -> None:
+        readers = pub.get_subscription_count()
+        if readers > seen[0]:
+            publish_now()
+        seen[0] = readers
+        if clock.now().nanoseconds >= until_ns:
+            node.destroy_timer(timer[0])
+
+    timer.append(node.create_timer(FIRST_REPORT_POLL_S, look, clock=clock))
 
 
 def destroyed_if_init_fails(cls: type[NodeT]) -> type[NodeT]:

@@ -5,7 +5,9 @@ interface exclusively. The plant (the valve's amplifier) and the controller each
 graph for the command topic's publishers; more than one is a conflict, reported with the
 writers' names, and the cell stays in its safe state until one is gone (docs/RELIABILITY.md).
 A second node of a name already on the graph is refused at start-up
-(:func:`hammer_msgs_py.runtime.taken_node_names`).
+(:func:`hammer_msgs_py.runtime.taken_node_names`). A writer killed outright stays one until
+its participant's lease runs out (2 s with the project's Fast DDS profile, docs/DEPLOYMENT.md):
+the graph then drops its publisher, and the next poll counts one writer fewer.
 
 Plain Python: the nodes pass in what ``Node.get_publishers_info_by_topic`` returned.
 """
@@ -21,6 +23,10 @@ if TYPE_CHECKING:  # annotations only: the module loads without ROS
 # How often a node looks at the graph for a second writer (wall time). Discovery itself
 # takes tens of milliseconds over localhost; a query costs about 40 us.
 WRITER_CHECK_PERIOD_S = 0.1
+# What rmw lists as the node of an endpoint whose node it has not learnt yet: the endpoint
+# is discovered before its process's node names are (seen on a busy machine), so a second
+# writer can be on the graph, and its commands reach the valve, before anyone can name it.
+UNNAMED_NODE = "_NODE_NAME_UNKNOWN_"
 
 
 @dataclass(frozen=True, order=True)
@@ -29,7 +35,13 @@ class Writer:
     namespace: str
 
     @property
+    def named(self) -> bool:
+        return self.node_name != UNNAMED_NODE
+
+    @property
     def full_name(self) -> str:
+        if not self.named:
+            return "a node not yet named on the graph"
         ns = self.namespace.rstrip("/")
         return f"{ns}/{self.node_name}"
 
@@ -78,6 +90,9 @@ class WriterWatch:
         self.intruders: list[Writer] = []
         self.writers: list[Writer] = []
         self.conflicts = 0  # conflicts begun
+        # True after a poll in which a conflict's writers got their names (the begin's
+        # report could not name them yet): time to report the conflict again, named.
+        self.named_now = False
 
     @property
     def conflict(self) -> bool:
@@ -86,8 +101,10 @@ class WriterWatch:
     def update(self, writers: Sequence[Writer]) -> bool | None:
         """Take a poll; True when a conflict begins, False when it ends, None if unchanged."""
         was = self.conflict
+        unnamed_before = any(not w.named for w in self.writers)
         self.writers = sorted(writers)
         self.intruders = intruders(self.writers, self.own)
+        self.named_now = was and self.conflict and unnamed_before and all(w.named for w in self.writers)
         if self.conflict and not was:
             self.conflicts += 1
             return True
@@ -99,8 +116,11 @@ class WriterWatch:
         if not self.conflict:
             return f"one writer on {self.topic}: {names_text(self.writers)}"
         who = "second writer" if self.own is not None else "writers"
+        names = names_text(self.intruders)
+        if self.own is not None and self.own in self.intruders:
+            names += " (a second node of this one's name)"
         return (f"{len(self.writers)} nodes publish on {self.topic} ({who}: "
-                f"{names_text(self.intruders)}): safe state until one is gone")
+                f"{names}): safe state until one is gone")
 
 
 def poll_writers(node: Node, topic: str) -> list[Writer]:

@@ -45,6 +45,7 @@ from hammer_msgs_py.names import Nodes
 from hammer_msgs_py.runtime import StopRequest, run_node, spin_until_shutdown
 
 from hammer_control.controller.controller_node import ControllerNode
+from hammer_control.controller.fuzzy import prebuild_default_surface
 
 
 class LinkLoop:
@@ -173,6 +174,7 @@ def spin(nodes: list[Node], executor: Executor, stop: StopRequest) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    prebuild_default_surface()  # while the name check waits on discovery
     return run_node(lambda args: compose(), prog="control_stack",
                     description="Sensor driver and ram position controller composed in one "
                                 "process: A/D frames -> /hammer/state (published) -> valve "

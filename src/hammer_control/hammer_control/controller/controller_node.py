@@ -2,7 +2,8 @@
 
 Subscribes /hammer/state and /hammer/reference; publishes exactly one valve command
 per state message (lockstep depends on it) and the labelled controller status.
-Services arm (SetBool), estop (Trigger, latched) and reset (Trigger). A timer at the
+Services arm (SetBool), estop (Trigger, latched) and reset (Trigger); each of their requests
+and each parameter set goes on /hammer/audit with its caller (hammer_msgs_py.audit_trail). A timer at the
 sample period (at most 250 Hz) on the node clock (sim time in simulation) runs the state
 watchdog.
 The control law lives in controllers.py, the reference in reference.py, the safety
@@ -16,6 +17,8 @@ reported and arming is refused while they are.
 One writer per actuator: while another node also publishes valve commands, the
 controller is disarmed and refuses to arm, with the intruder's name in /diagnostics
 (hammer_msgs_py.writers).
+An arm that comes before a fresh state (the cell starting) waits up to ARM_WAIT_S for
+one without blocking the executor, then arms or is refused (hammer_msgs_py.service_wait).
 """
 from __future__ import annotations
 
@@ -36,6 +39,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from hammer_msgs_py.adapters import (ControllerStatus, HammerState, ReferenceTrajectory, ValveCommand,
                                      SERVO_POSITION_RANGE_M, RAM_POSITION_RANGE_M)
+from hammer_msgs_py.audit_trail import AuditTrail, switch
 from hammer_msgs_py.clock_offset import StampCheck, StreamClockOffset, describe_offset, offset_ms
 from hammer_msgs_py.diagnostics import ERROR, OK, WARN, DiagnosticReport
 from hammer_msgs_py.errors import ContractError
@@ -45,8 +49,10 @@ from hammer_msgs_py.parameters import declare
 from hammer_msgs_py.params_controller import CONTROLLER_PARAMS
 from hammer_msgs_py.qos import topic_qos
 from hammer_msgs_py.runtime import attach_diagnostics, destroyed_if_init_fails, run_node, sample_now_s
+from hammer_msgs_py.service_wait import ReadyFuture, ReadyWait
 from hammer_msgs_py.writers import WRITER_CHECK_PERIOD_S, Writer, WriterWatch, poll_writers
 
+from hammer_control.controller.fuzzy import prebuild_default_surface
 from hammer_control.controller.controllers import CascadeController, ControllerConfig
 from hammer_control.controller.ram_reference import ReferenceGenerator, TrajectoryError, TrajectoryPoint
 from hammer_control.controller.safe_valve import SafeValveConfig, WatchdogReverse, reverse_current_ma, safe_valve_current_ma
@@ -66,6 +72,9 @@ _COUNTERS = ("states", "states_refused", "commands", "references_accepted",
 # every sample would be a second callback per sample on the control path for a check whose
 # timeout is 20 ms; at 4 ms a trip is seen within 4 ms, as at 250 Hz.
 WATCHDOG_MIN_PERIOD_S = 0.004
+# An arm that comes before a fresh state (the cell starting) waits this long (steady time)
+# for one, then is refused with the reason (hammer_msgs_py.service_wait).
+ARM_WAIT_S = 2.0
 
 
 def watchdog_period_s(dt_s: float) -> float:
@@ -134,9 +143,14 @@ class ControllerNode(Node):
         # deserializer (hammer_msgs_py.wire_trajectory), and the loop waits meanwhile.
         self.create_subscription(JointTrajectory, Topics.REFERENCE, self._on_reference,
                                  topic_qos(Topics.REFERENCE), raw=True)
-        self.create_service(SetBool, Services.ARM, self._on_arm)
-        self.create_service(Trigger, Services.ESTOP, self._on_estop)
-        self.create_service(Trigger, Services.RESET, self._on_reset)
+        # Every request, with its caller, on /hammer/audit (hammer_msgs_py.audit_trail).
+        self.audit = AuditTrail(self, self.report)
+        arm = self.audit.serve(SetBool, Services.ARM, self._on_arm, switch("arm", "disarm"))
+        self.ready = ReadyWait(self)
+        self.ready.answer_when_ready(arm, self._arm_waits_for)
+        self.audit.serve(Trigger, Services.ESTOP, self._on_estop)
+        self.audit.serve(Trigger, Services.RESET, self._on_reset)
+        self.audit.watch_parameters()
         self.watchdog_period_s = watchdog_period_s(config.dt_s)
         self._watchdog_timer: Timer | None = self.create_timer(self.watchdog_period_s, self._on_watchdog_timer)
         self.writers = WriterWatch(Topics.VALVE_COMMAND, Writer(self.get_name(), self.get_namespace()))
@@ -196,6 +210,10 @@ class ControllerNode(Node):
             r.values["window"] = "none"
             r.values["servo_limit_m"] = "none"
         r.values["last_refusal"] = self.last_refusal
+        # What the cell's start-up waits for (lab/realtime.py): a state within the timeout.
+        r.values["state_fresh"] = "yes" if self.safety.state_is_fresh(self._now_s()) else "no"
+        r.counters["arm_waits"] = self.ready.waits
+        r.counters["arm_waits_timed_out"] = self.ready.waits_timed_out
         r.counters["state_clock_disagreements"] = self.state_clock.windows_beyond
         disagreement = self.state_clock.disagreement_s
         if disagreement is not None:
@@ -384,6 +402,10 @@ class ControllerNode(Node):
     def _check_writers(self) -> None:
         change = self.writers.update(poll_writers(self, Topics.VALVE_COMMAND))
         if change is None:
+            if self.writers.named_now:  # the conflict's report could not name it yet
+                self.safety.reason = f"disarmed: {self.writers.reason()}"
+                self.get_logger().error(self.safety.reason)
+                self.publish_diagnostics()
             return
         if change:
             self.report.counters["writer_conflicts"] = self.writers.conflicts
@@ -455,6 +477,13 @@ class ControllerNode(Node):
         self.reference.clear()
         self.reference.hold(state.ram_position_m, state.sample_time_s)
 
+    def _arm_waits_for(self, request: SetBool.Request) -> ReadyFuture | None:
+        """An arm before a fresh state waits for one (at most ARM_WAIT_S); any other
+        request is answered at once."""
+        if not request.data or self.safety.armed or self.safety.mode == ESTOP:
+            return None
+        return self.ready.until(lambda: self.safety.state_is_fresh(self._now_s()), ARM_WAIT_S)
+
     def _on_arm(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:
         if request.data and self.safety.armed:
             ok, message = True, "already armed"     # idempotent: no reset of the law
@@ -496,6 +525,7 @@ class ControllerNode(Node):
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    prebuild_default_surface()  # while the name check waits on discovery
     return run_node(lambda args: ControllerNode(), prog="controller",
                     description="Ram position controller (TC, PID, fuzzy-PID) of the forging "
                                 "hammer: /hammer/state + /hammer/reference -> valve command.",

@@ -3,6 +3,7 @@
     cellctl arm | disarm | estop | reset      controller services
     cellctl strike | stop                     planner services
     cellctl status                            one controller status sample and the diagnostics
+    cellctl jobs [--limit N] | job ID         the forging records: past jobs, one job's blows
 """
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ from typing import TYPE_CHECKING, Any, Sequence
 
 from hammer_msgs_py import ContractError, Services, Topics
 from hammer_msgs_py.diagnostics import LEVEL_NAMES, level_of
+from hammer_msgs_py.records_messages import default_records_url
 from hammer_msgs_py.runtime import make_executor, parse_args, spin_until
 
 if TYPE_CHECKING:   # for the annotations only: rclpy is loaded once the arguments are parsed
@@ -32,8 +34,16 @@ COMMANDS = {
 }
 
 
+# Read from the records database (no ROS): what the page's Jobs view shows (docs/RECORDS.md).
+RECORDS_COMMANDS = ("jobs", "job")
+
+
 def _add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("command", choices=[*COMMANDS, "status"])
+    parser.add_argument("command", choices=[*COMMANDS, "status", *RECORDS_COMMANDS])
+    parser.add_argument("job_id", nargs="?", metavar="ID", help="job: the job's id (as cellctl jobs lists it)")
+    parser.add_argument("--records-url", default=default_records_url(),
+                        help="records database (default: $HAMMER_RECORDS_URL, else %(default)s)")
+    parser.add_argument("--limit", type=int, default=50, help="jobs: how many of the newest (default 50)")
     parser.add_argument("--timeout-s", type=float, default=10.0,
                         help="how long to wait for the service or topic (default 10 s)")
 
@@ -90,6 +100,31 @@ def status(node: Node, executor: Executor, timeout_s: float) -> tuple[bool, str]
     return bool(lines), "\n".join(lines) or "no status or diagnostics received"
 
 
+def records(command: str, job_id: str | None, url: str, limit: int) -> tuple[bool, str]:
+    """``jobs`` or ``job ID`` from the records database, as the page's Jobs view shows them
+    (its columns: page_model.record_columns, as the page's server gives them)."""
+    # Lazy: SQLAlchemy, and the page's model (the ROS message packages), for these two commands only.
+    from hammer_control.hmi.page_model import record_columns
+    from hammer_control.records.records_store import RecordsReader, RecordsUnavailable, redacted_url
+    from hammer_control.records.records_tables import job_text, jobs_text
+
+    reader = RecordsReader(url)
+    try:
+        if command == "jobs":
+            jobs = reader.jobs(limit)
+            return True, jobs_text(jobs, record_columns(jobs))
+        if not job_id:
+            return False, "which job? cellctl job ID (cellctl jobs lists them)"
+        job = reader.job(job_id)
+        if job is None:
+            return False, f"no job {job_id!r} in {redacted_url(url)}"
+        return True, job_text(job, record_columns([job, *job["blows"], *job["events"]]))
+    except (RecordsUnavailable, ValueError) as err:
+        return False, str(err)
+    finally:
+        reader.close()
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """:func:`run`, ending quietly (no traceback) when the reader of stdout has gone."""
     try:
@@ -107,6 +142,10 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 def run(argv: Sequence[str] | None = None) -> int:
     args, argv = parse_args("cellctl", __doc__.strip().splitlines()[0], argv, _add_arguments)
+    if args.command in RECORDS_COMMANDS:
+        ok, text = records(args.command, args.job_id, args.records_url, args.limit)
+        print(text if ok else f"{args.command}: failed: {text}")
+        return 0 if ok else 1
     import rclpy  # lazy: ROS, once the arguments are parsed (--help and a usage error need none)
 
     rclpy.init(args=argv)

@@ -21,22 +21,26 @@ from typing import Any, Sequence
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
+from rcl_interfaces.srv import SetParametersAtomically
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import Executor, ExternalShutdownException
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from std_msgs.msg import Float64MultiArray
 
 from hammer_msgs_py import ContractError, Nodes, Services, Topics
 from hammer_msgs_py.adapters import ControllerStatus
+from hammer_msgs_py.audit_trail import AuditTrail, Command, hmi_source
 from hammer_msgs_py.diagnostics import OK, WARN, DiagnosticReport, status_counters
 from hammer_msgs_py.parameters import declare, defaults
 from hammer_msgs_py.params_hmi import HMI_PARAMS
 from hammer_msgs_py.qos import topic_qos
+from hammer_msgs_py.records_messages import AUDIT_ACCEPTED
 from hammer_msgs_py.runtime import attach_diagnostics, close_node, init_ros, make_executor, parse_args
 
 from hammer_control.hmi.cell_client import CellClient
 from hammer_control.hmi import page_model as core
-from hammer_control.hmi.server import PageServer
+from hammer_control.hmi.server import PageRefused, page_server
 
 # The page yields to the cell's own processes when the CPUs are short: at this niceness a
 # busy planner (normal priority, nice 0) gets about three times the hmi's share. The hmi
@@ -81,8 +85,16 @@ class HmiNode(Node):
         self.planner: dict[str, Any] = {}
         self._planner_read_s = -float("inf")
         self.client: CellClient | None = None
-        self.server = PageServer(self.values["bind_address"], self.values["port"], self.submit,
-                                 self._blow_log_csv)
+        # An engineer's changes of the controller's parameters (the planner's go through
+        # CellClient.set_planner), as `ros2 param set` would make them.
+        self._controller_parameters = self.create_client(
+            SetParametersAtomically, f"/{Nodes.CONTROLLER}/set_parameters_atomically")
+        # The page's commands with their user on /hammer/audit (hammer_msgs_py.audit_trail); the
+        # server's hook queues them for the ROS thread (run_commands publishes them).
+        self.audit = AuditTrail(self, self.report)
+        self._audit_entries: queue.SimpleQueue = queue.SimpleQueue()
+        # PageRefused: no account on an address beyond loopback, or TLS half given.
+        self.server = page_server(self.values, self.submit, self._blow_log_csv, audit=self.audit_command)
         self.create_subscription(Float64MultiArray, Topics.CONTROLLER_STATUS, self._on_status,
                                  topic_qos(Topics.CONTROLLER_STATUS), raw=True)
         wall = Clock(clock_type=ClockType.STEADY_TIME)
@@ -156,8 +168,15 @@ class HmiNode(Node):
         self.commands.put((command, payload, future))
         return future
 
+    def audit_command(self, user: str, command: str, arguments: dict, result: str, reason: str) -> None:
+        """The server's audit hook (server.CommandAudit), from the web thread: what ``user``
+        of the page did, stamped now, published by the ROS thread as from ``hmi:<user>``."""
+        entry = Command(command, dict(arguments), result == AUDIT_ACCEPTED, reason)
+        self._audit_entries.put((hmi_source(user), entry, self.get_clock().now().nanoseconds * 1e-9))
+
     def run_commands(self) -> None:
-        """In the ROS thread, between executor spins: the page's commands, in order."""
+        """In the ROS thread, between executor spins: the page's commands, in order; then the
+        audit entries the server handed over."""
         while True:
             try:
                 command, payload, future = self.commands.get_nowait()
@@ -174,6 +193,12 @@ class HmiNode(Node):
                 self.get_logger().info(f"page: {command} {payload or ''} -> "
                                        f"{'ok' if result[0] else 'failed'}: {result[1]}")
             future.set_result(result)
+        while True:
+            try:
+                source, entry, stamp_s = self._audit_entries.get_nowait()
+            except queue.Empty:
+                break
+            self.audit.record(source, entry, stamp_s)
         if time.monotonic() - self._planner_read_s > PLANNER_REFRESH_S:
             self._refresh_planner()
 
@@ -201,7 +226,31 @@ class HmiNode(Node):
             texts = [f"{k}={v!r} is not a number" for k, v in request.items()
                      if isinstance(v, str) and not isinstance(core.PLANNER_SPECS[k].default, str)]
             return False, f"refused: {reason}" + (f" ({'; '.join(texts)})" if texts else "")
+        if command == "parameters":  # the engineer's form: one parameter of the controller or planner
+            try:
+                node_name, values = core.parameter_request(payload)
+            except ValueError as err:
+                return False, str(err)
+            if node_name == Nodes.PLANNER:
+                ok, reason = client.set_planner(CALL_TIMEOUT_S, **values)
+                self._refresh_planner()
+            else:
+                ok, reason = self._set_controller(values)
+            setting = ", ".join(f"{k}={v!r}" for k, v in values.items())
+            return (True, f"{node_name}: set {setting}") if ok else (False, f"{node_name}: refused: {reason}")
         return False, f"unknown command {command!r}"
+
+    def _set_controller(self, values: dict[str, Any]) -> tuple[bool, str]:
+        """Set controller parameters together, through its own parameter service."""
+        service, cell = self._controller_parameters, self._attached_client
+        if not cell.wait(service.service_is_ready, CALL_TIMEOUT_S):
+            return False, "the controller's parameter service is not available"
+        future = service.call_async(SetParametersAtomically.Request(
+            parameters=[Parameter(k, value=v).to_parameter_msg() for k, v in values.items()]))
+        if not cell.wait(future.done, CALL_TIMEOUT_S):
+            return False, "no answer from the controller's parameter service"
+        result = future.result().result
+        return result.successful, result.reason
 
     def _refresh_planner(self) -> None:
         self._planner_read_s = time.monotonic()
@@ -229,6 +278,8 @@ class HmiNode(Node):
         r.values["pages_connected"] = str(self.server.client_count)
         r.counters["pages_dropped"] = self.server.dropped_clients
         r.counters["requests_refused"] = self.server.requests_refused
+        r.counters.update(self.server.counters)  # log-ins, sessions and roles refusing
+        r.values["access"] = self.server.access()
         if self.client is not None:
             r.counters["blows"] = len(self.client.blows)
             r.counters["blows_refused"] = self.client.blows_refused
@@ -260,6 +311,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         except ContractError as err:
             print(f"hmi: refused parameter: {err}", file=sys.stderr)
             return 2
+        except PageRefused as err:
+            print(f"hmi: {err}", file=sys.stderr)
+            return 2
         executor = make_executor()
         executor.add_node(node)
         node.attach(executor)
@@ -270,7 +324,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                   f"{node.values['port']}: {err.strerror or err} (another program on that port? "
                   "set another with --ros-args -p port:=N)", file=sys.stderr)
             return 1
-        node.get_logger().info(f"operator page: {url}")
+        node.get_logger().info(f"operator page: {url} ({node.server.access()})")
         while rclpy.ok() and not stop.requested:
             executor.spin_once(timeout_sec=0.01)
             node.run_commands()

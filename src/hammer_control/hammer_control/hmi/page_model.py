@@ -15,12 +15,15 @@ from typing import Any, Iterable, Mapping, Sequence
 from hammer_msgs_py import CONTROLLER_MODES, VALVE_CURRENT_MAX_MA, VALVE_CURRENT_MIN_MA
 from hammer_msgs_py.adapters import BlowReport, ControllerStatus
 from hammer_msgs_py.diagnostics import LEVEL_NAMES, level_of
-from hammer_msgs_py.names import RAM_HEIGHT_MAX_M, RAM_HEIGHT_MIN_M, SERVO_STROKE_M
+from hammer_msgs_py.names import RAM_HEIGHT_MAX_M, RAM_HEIGHT_MIN_M, SERVO_STROKE_M, Nodes
+from hammer_msgs_py.parameters import ParamSpec
+from hammer_msgs_py.params_controller import CONTROLLER_PARAMS
 from hammer_msgs_py.params_planner import PLANNER_PARAMS
 
-# The planner parameters the page sets (the paper's "strike energy and frequency" and the
-# pass to forge), and those it only reads for the progress bar.
-PLANNER_FIELDS = ("program", "energy_j", "blow_rate_per_min", "target_height_m")
+# The planner parameters the page sets (the paper's "strike energy and frequency", the pass
+# to forge, and the part and steel its record names), and those it only reads for the
+# progress bar.
+PLANNER_FIELDS = ("program", "energy_j", "blow_rate_per_min", "target_height_m", "part_id", "steel")
 PLANNER_READ = PLANNER_FIELDS + ("workpiece_height_m",)
 PLANNER_SPECS = {spec.name: spec for spec in PLANNER_PARAMS}
 
@@ -29,7 +32,7 @@ RATE_WINDOW_BLOWS = 5
 
 # Unit of a label or parameter, read from its name's suffix (the contract's naming rule).
 _SUFFIX_UNITS = (("_per_min", "1/min"), ("_mps", "m/s"), ("_ma", "mA"), ("_j", "J"),
-                 ("_m", "m"), ("_s", "s"))
+                 ("_m", "m"), ("_s", "s"), ("_c", "°C"))
 
 
 def unit_of(name: str) -> str:
@@ -96,6 +99,52 @@ def planner_request(form: Mapping[str, Any]) -> dict[str, Any]:
             if str(text).strip() != ""}
 
 
+# The engineer's parameter form: every parameter a running controller or planner takes
+# (not the read-only ones), by node.
+ENGINEERING_SPECS: dict[str, dict[str, ParamSpec]] = {
+    node: {spec.name: spec for spec in specs if not spec.read_only}
+    for node, specs in ((Nodes.CONTROLLER, CONTROLLER_PARAMS), (Nodes.PLANNER, PLANNER_PARAMS))}
+
+
+def parameter_value(spec: ParamSpec, text: str) -> Any:
+    """The engineer's text as ``spec``'s type (true/false for a flag); anything else goes
+    on as typed, for the node to refuse with its own reason."""
+    text = text.strip()
+    if isinstance(spec.default, bool):
+        return {"true": True, "false": False}.get(text.lower(), text)
+    if isinstance(spec.default, (int, float)):
+        try:
+            return int(text) if isinstance(spec.default, int) else float(text)
+        except ValueError:
+            return text
+    return text
+
+
+def parameter_request(form: Mapping[str, Any]) -> tuple[str, dict[str, Any]]:
+    """(node, {name: value}) of the engineer's form ``{"node", "name", "value"}``;
+    ValueError with the reason for anything else."""
+    if set(form) != {"node", "name", "value"}:
+        raise ValueError('a parameter change is {"node": ..., "name": ..., "value": ...}')
+    node, name, value = form["node"], form["name"], form["value"]
+    if node not in ENGINEERING_SPECS:
+        raise ValueError(f"not a node whose parameters the page sets: {node!r} "
+                         f"(one of {', '.join(ENGINEERING_SPECS)})")
+    spec = ENGINEERING_SPECS[node].get(name) if isinstance(name, str) else None
+    if spec is None:
+        raise ValueError(f"{node} has no parameter {name!r} that a running node takes")
+    if str(value).strip() == "":
+        raise ValueError("nothing to set: the value is blank")
+    return node, {name: parameter_value(spec, str(value))}
+
+
+def engineering_config() -> dict[str, list[dict[str, Any]]]:
+    """The engineer's form: per node its parameters, described by the contract's specs."""
+    return {node: [{"name": s.name, "description": s.description, "unit": s.unit, "min": s.min,
+                    "max": s.max, "choices": list(s.choices), "default": s.default}
+                   for s in specs.values()]
+            for node, specs in ENGINEERING_SPECS.items()}
+
+
 def planner_fields_config() -> list[dict[str, Any]]:
     """The planner form's fields, described by the contract's specs (labels, units, limits)."""
     out = []
@@ -157,6 +206,40 @@ def blow_log_csv(blows: Iterable[BlowReport]) -> str:
     writer.writerow(BlowReport.labels())
     for blow in blows:
         writer.writerow([repr(v) if isinstance(v, float) else v for v in blow.values()])
+    return buffer.getvalue()
+
+
+# Fields of the records (RecordsReader's dicts) that are wall-clock times, s since the epoch:
+# the page shows them as date and time (a blow's time_s is the cell's sample clock, the wall
+# clock on the realtime cell; a simulated one shows as seconds).
+RECORD_CLOCK_FIELDS = ("stamp_s", "time_s", "recorded_s", "started_s", "ended_s")
+
+
+def record_columns(rows: Iterable[Mapping[str, Any]]) -> dict[str, dict[str, Any]]:
+    """Title, unit and whether it is a clock, for every field of ``rows`` (the Jobs and
+    Audit views' column heads, by the contract's naming rule as the blow log's)."""
+    columns: dict[str, dict[str, Any]] = {}
+    for row in rows:
+        for key in row:
+            if key not in columns:
+                clock = key in RECORD_CLOCK_FIELDS
+                columns[key] = {"title": title_of(key), "unit": "" if clock else unit_of(key), "clock": clock}
+    return columns
+
+
+def job_blows_csv(job: Mapping[str, Any]) -> str:
+    """One job's blows from the records (RecordsReader.job) as CSV: a column per field the
+    records give, in their order; floats in full, a missing value empty."""
+    blows = list(job.get("blows") or [])
+    columns: list[str] = []
+    for blow in blows:
+        columns += [key for key in blow if key not in columns]
+    buffer = io.StringIO()
+    writer = csv.writer(buffer, lineterminator="\n")
+    writer.writerow(columns)
+    for blow in blows:
+        writer.writerow(["" if blow.get(k) is None else repr(blow[k]) if isinstance(blow[k], float)
+                         else blow[k] for k in columns])
     return buffer.getvalue()
 
 
@@ -225,6 +308,7 @@ def config_message(history_s: float, status_timeout_s: float) -> dict[str, Any]:
     """What the page needs before the first sample: fields, axis ranges, labels, limits."""
     return {"type": "config", "history_s": history_s, "status_timeout_s": status_timeout_s,
             "planner_fields": planner_fields_config(), "controller_modes": list(CONTROLLER_MODES),
+            "parameters": engineering_config(),
             "blow_columns": blow_columns(),
             "ram_range_m": [RAM_HEIGHT_MIN_M, RAM_HEIGHT_MAX_M],
             "servo_range_m": [-SERVO_STROKE_M, SERVO_STROKE_M],

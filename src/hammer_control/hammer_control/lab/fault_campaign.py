@@ -70,6 +70,13 @@ SCENARIOS = (
              "program; no other node exits; a restarted controller arms",
              "a crashed controller leaves the valve to the amplifier's own timeout, which lifts the ram",
              proc.controller_sigkill_mid_strike, P, True),
+    Scenario("controller_sigkill_restart", "processes",
+             "armed controller SIGKILLed and another started at once under its name: accepted at start-up (nobody "
+             "new can discover the dead participant), armed within 5 s of the kill; once the dead one's lease (2 s) "
+             "has run out it is off the graph and plant_sim counts one valve writer; no other node exits",
+             "a crashed controller is back in seconds: its restart is not refused, and its dead publisher stops "
+             "counting as a second writer when its lease runs out",
+             proc.controller_sigkill_restart, P),
     Scenario("planner_killed_mid_program", "processes",
              "planner SIGKILLed during a continuous program (30/min): the controller stays armed, follows the last "
              "reference to its end and holds; every reference the planner sends ends clear of the billet (a "
@@ -141,6 +148,14 @@ SCENARIOS = (
              "(within 20 mm of its 0.6 m)",
              "the reference has one writer at a time: the handle wins over a program",
              sig.planner_and_handle_at_once, L),
+    Scenario("records_sigkill_mid_job", "processes",
+             "the records node SIGKILLed during a continuous job (30/min) as a blow comes: of the blows it had "
+             "received, its database holds all but at most that one in flight; restarted once the graph is clear, it "
+             "records every blow from its first one on, on the job under way, and every job's end once the operator "
+             "stops it; the cell forges on meanwhile (the blows while it is down are counted: the topic keeps no "
+             "history); no other node exits",
+             "a crashed records node loses at most the blow being written, and never holds up the hammer",
+             proc.records_sigkill_mid_job, P),
     Scenario("second_controller_same_name", "operator",
              "a second `controller` started beside the cell's: refused at start-up with exit 3 and the reason; the "
              "cell's controller stays armed with no writer conflict",
@@ -164,6 +179,28 @@ SCENARIOS = (
              "is gone the cell re-arms",
              "the valve has one commanding node: a second is detected, named and answered with the safe state",
              proc.second_valve_writer, P, True),
+    # `cell --realtime`: ready means ready, supervision, a second writer under load (last: one cell for the three)
+    Scenario("planner_crash_restarted_by_cell", "processes",
+             "the planner SIGKILLed under `cell --realtime`: the cell restarts it, counts it (planner_restarts) and "
+             "says so on its log; the cell is ready again and a strike after it works",
+             "the planner off the control path comes back by itself, counted, without touching the loop",
+             proc.planner_crash_restarted_by_cell, P),
+    Scenario("arm_then_strike_x20", "operator",
+             f"under `cell --realtime`, {proc.ARM_STRIKE_TRIES} times: disarmed, the arm and the strike sent "
+             f"together (the planner cannot have seen the armed status yet): every strike accepted, {proc.ARM_STRIKE_TRIES} of "
+             f"{proc.ARM_STRIKE_TRIES} blows struck",
+             "a strike right after an arm waits for the planner to see it, instead of being refused",
+             proc.arm_then_strike_x20, P),
+    Scenario("second_controller_under_load_x20", "operator",
+             f"both cores busy (two `yes`), {proc.SECOND_CONTROLLER_TRIES} times a second controller beside the "
+             f"armed `cell --realtime` holding the ram at {proc.HOLD_M} m, alternately of its name and another: "
+             f"{proc.SECOND_CONTROLLER_TRIES} of {proc.SECOND_CONTROLLER_TRIES} refused at start-up or reported, the "
+             f"ram within {1e3 * proc.HELD_WITHIN_M:.0f} mm or taken to the safe state with an ERROR on "
+             f"/diagnostics naming the writer (an intruder still starting after {proc.SECOND_CONTROLLER_LIMIT_S:.0f} s, "
+             "never a writer, is stopped and tried again)",
+             "a second writer is caught every time, on a busy machine too: refused, or named and answered with the "
+             "safe state",
+             proc.second_controller_under_load_x20, P),
 )
 
 

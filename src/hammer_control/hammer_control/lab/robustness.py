@@ -1,6 +1,6 @@
 """Robustness campaign: every controller on constant and fast forging over seeded plant variants.
 
-    python -m hammer_control.lab.robustness [--variants 30] [--seed 0] [--jobs 2] [--out DIR]
+    python -m hammer_control.lab.robustness [--variants 30] [--seed 0] [--jobs 2 | --scheduler ADDRESS] [--out DIR]
 
 Runs in the simulation harness (:mod:`hammer_control.lab.harness`: reduced plant, sensor driver
 core, cascade controller, the reference through the reference generator, 250 Hz; no ROS):
@@ -15,18 +15,18 @@ Writes ``robustness.csv`` (one row per controller, experiment and variant, with 
 variant's parameters), ``robustness_planner.csv``, ``robustness.json`` (the summary) and
 ``robustness.png`` (box plots of Imax and Isd per controller) into ``--out``
 (default: the directory results/latest points at).  Deterministic for a seed, whatever
-``--jobs``.
+``--jobs``, and the same on a dask.distributed cluster (``--scheduler tcp://host:port``: the
+runs spread over its workers; the scheduler and the workers need the workspace on their
+PYTHONPATH; see :mod:`hammer_control.lab.campaign_engine`).
 """
 from __future__ import annotations
 
 import argparse
 import csv
 import json
-import multiprocessing
 import os
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -35,6 +35,7 @@ import numpy as np
 from hammer_plant.params import PlantParams
 
 from hammer_control.lab import planner_evaluation as evaluation
+from hammer_control.lab.campaign_engine import EngineError, dask_scheduler, local_pool, scheduler_address
 from hammer_control.lab.experiments import CONTROLLER_LABELS, ControllerSetup, experiment, load_controller_setups
 from hammer_control.lab.harness import track
 from hammer_control.lab.indices import tracking_indices
@@ -98,12 +99,12 @@ def tracking_tasks(setups, variants, experiments=EXPERIMENT_NAMES, reference=Tru
     return tasks
 
 
-def _map(function, tasks, pool, progress, what: str):
-    """Results in task order (deterministic whatever the pool), a progress line per tenth."""
+def _map(function, tasks, engine_map, progress, what: str):
+    """Results in task order (deterministic whatever the engine), a progress line per tenth."""
     results = []
     step = max(1, len(tasks) // 10)
     start = time.perf_counter()
-    mapped = map(function, tasks) if pool is None else pool.map(function, tasks)
+    mapped = engine_map(function, tasks)
     for n, row in enumerate(mapped, 1):
         results.append(row)
         if n % step == 0 or n == len(tasks):
@@ -119,25 +120,24 @@ def commissioned_planner():
 
 def run_campaign(setups, variant_count: int = DEFAULT_VARIANTS, seed: int = 0, jobs: int = 2,
                  experiments=EXPERIMENT_NAMES, reference: bool = True, planner: bool = True,
-                 reference_substep_s: float = REFERENCE_SUBSTEP_S, progress=print) -> dict:
-    """The campaign's rows: {"tracking": [...], "planner": [...]}."""
+                 reference_substep_s: float = REFERENCE_SUBSTEP_S, progress=print,
+                 scheduler: str | None = None) -> dict:
+    """The campaign's rows: {"tracking": [...], "planner": [...]}; on ``jobs`` local processes,
+    or on the workers of the dask scheduler at ``scheduler`` (then ``jobs`` is not used)."""
     variants = draw_variants(variant_count, seed)
     tasks = tracking_tasks(setups, variants, experiments, reference, reference_substep_s)
-    progress(f"robustness: {len(setups)} controllers x {len(experiments)} experiments x "
-             f"{len(variants)} variants{' + the reference model' if reference else ''} "
-             f"({len(tasks)} runs, {jobs} jobs)")
-    if jobs <= 1:
-        return _campaign(tasks, variants, planner, None, progress)
-    # spawn: the caller (the cell) may hold ROS threads, which a fork would copy half-way.
-    with ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
-        return _campaign(tasks, variants, planner, pool, progress)
+    with (dask_scheduler(scheduler) if scheduler is not None else local_pool(jobs)) as engine:
+        progress(f"robustness: {len(setups)} controllers x {len(experiments)} experiments x "
+                 f"{len(variants)} variants{' + the reference model' if reference else ''} "
+                 f"({len(tasks)} runs, {engine.description})")
+        return _campaign(tasks, variants, planner, engine.map, progress)
 
 
-def _campaign(tasks, variants, planner, pool, progress) -> dict:
-    rows = {"tracking": _map(run_tracking, tasks, pool, progress, "tracking runs"), "planner": []}
+def _campaign(tasks, variants, planner, engine_map, progress) -> dict:
+    rows = {"tracking": _map(run_tracking, tasks, engine_map, progress, "tracking runs"), "planner": []}
     if planner:
         config = commissioned_planner()
-        rows["planner"] = _map(run_planner, [(config, v) for v in variants], pool, progress, "planner runs")
+        rows["planner"] = _map(run_planner, [(config, v) for v in variants], engine_map, progress, "planner runs")
     return rows
 
 
@@ -177,8 +177,11 @@ def main(argv=None) -> int:
     parser.add_argument("--variants", type=int, default=DEFAULT_VARIANTS,
                         help=f"plant variants drawn beside the nominal one (default {DEFAULT_VARIANTS})")
     parser.add_argument("--seed", type=int, default=0, help="seed of the variants' draw (default 0)")
-    parser.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1),
-                        help="worker processes (default: 2, or 1 on one core)")
+    parser.add_argument("--jobs", type=int, default=None,
+                        help="worker processes on this machine (default: 2, or 1 on one core)")
+    parser.add_argument("--scheduler", metavar="ADDRESS", default=None,
+                        help="run on the workers of the dask.distributed scheduler at ADDRESS "
+                             "(tcp://host:port) instead; it and its workers need the workspace on their PYTHONPATH")
     parser.add_argument("--controllers", nargs="+", default=list(CONTROLLER_LABELS),
                         choices=list(CONTROLLER_LABELS), metavar="NAME")
     parser.add_argument("--no-reference-model", action="store_true",
@@ -190,14 +193,27 @@ def main(argv=None) -> int:
     parser.add_argument("--out", type=Path, default=None,
                         help="output directory (default: the one results/latest points at)")
     args = parser.parse_args(argv)
+    if args.jobs is not None and args.scheduler is not None:
+        parser.error("--jobs and --scheduler exclude each other (the scheduler's workers run the campaign)")
+    if args.jobs is None:
+        args.jobs = min(2, os.cpu_count() or 1)
     if args.variants < 0 or args.jobs < 1 or not 1e-6 <= args.reference_substep_s <= 1e-3:
         parser.error("--variants must be >= 0, --jobs >= 1, --reference-substep-s within [1e-6, 1e-3] s")
+    if args.scheduler is not None:
+        try:
+            args.scheduler = scheduler_address(args.scheduler)
+        except ValueError as error:
+            parser.error(str(error))
     out = args.out if args.out is not None else latest_results_dir(Path("results"))
     setups = [s for s in load_controller_setups() if s.label in args.controllers]
     start = time.perf_counter()
-    rows = run_campaign(setups, args.variants, args.seed, args.jobs, reference=not args.no_reference_model,
-                        planner=not args.no_planner, reference_substep_s=args.reference_substep_s,
-                        progress=lambda s: print(s, flush=True))
+    try:
+        rows = run_campaign(setups, args.variants, args.seed, args.jobs, reference=not args.no_reference_model,
+                            planner=not args.no_planner, reference_substep_s=args.reference_substep_s,
+                            progress=lambda s: print(s, flush=True), scheduler=args.scheduler)
+    except EngineError as error:
+        print(f"robustness: error: {error}", file=sys.stderr, flush=True)
+        return 2
     summary = write_outputs(rows, out)
     print(text_summary(summary))
     print(f"robustness: {time.perf_counter() - start:.0f} s -> {out}/robustness.csv, robustness_planner.csv, "

@@ -3,15 +3,19 @@
 A thin shell over the planner core: parameters (``hammer_msgs_py.params_planner``) choose
 and describe the blow program, ``/hammer/planner/strike`` starts it, every state sample
 goes to the program, and what the program answers is published: a JointTrajectory on
-``/hammer/reference``, one labelled report per blow on ``/hammer/blows``.
-``/hammer/planner/stop`` ends the program after a safe return.  Every reference is stamped
+``/hammer/reference``, one labelled report per blow on ``/hammer/blows``, and a job record
+(JobEvent) on ``/hammer/planner/jobs`` when a program or job starts and when it ends.
+``/hammer/planner/stop`` ends the program after a safe return; each request to either, and
+each parameter set, goes on ``/hammer/audit`` with its caller (hammer_msgs_py.audit_trail).  Every reference is stamped
 with the sample time of the state it answers, never with this node's clock, so the
 planner's host clock does not enter the control path (docs/DEPLOYMENT.md).  The planner
 yields the reference topic to any other writer (the operating handle wins): a reference
 from another node ends the program at once, and a strike is refused until the topic has
 been quiet of others for ``REFERENCE_YIELD_S`` (hammer_msgs_py.writers).  An impossible request is
 refused with its reason (parameter result or service response) and counted on
-``/diagnostics``; the node keeps running.
+``/diagnostics``; the node keeps running.  A strike that comes before the planner is ready
+(no state yet, the controller's armed status not seen yet) waits up to ``STRIKE_WAIT_S``
+without blocking the executor, then starts or is refused (hammer_msgs_py.service_wait).
 """
 from __future__ import annotations
 
@@ -31,6 +35,7 @@ from trajectory_msgs.msg import JointTrajectory
 from hammer_msgs_py.adapters import (BlowReport, ControllerStatus, HammerState, InterlockStatus,
                                      ManipulatorMove, ManipulatorReady, ManipulatorState,
                                      ReferenceTrajectory)
+from hammer_msgs_py.audit_trail import AuditTrail
 from hammer_msgs_py.clock_offset import describe_offset, offset_ms
 from hammer_msgs_py.diagnostics import OK, WARN, DiagnosticReport
 from hammer_msgs_py.errors import ContractError
@@ -38,7 +43,9 @@ from hammer_msgs_py.names import Nodes, Services, Topics
 from hammer_msgs_py.parameters import declare
 from hammer_msgs_py.params_planner import PLANNER_PARAMS
 from hammer_msgs_py.qos import topic_qos, watch_qos
+from hammer_msgs_py.records_messages import JOB_STARTED, MAX_REASON_CHARS, JobEvent, new_job_id
 from hammer_msgs_py.runtime import attach_diagnostics, destroyed_if_init_fails, run_node
+from hammer_msgs_py.service_wait import ReadyFuture, ReadyWait
 from hammer_msgs_py.writers import ForeignWriterWatch, OwnPayloads, names_text, poll_writers, Writer
 
 from hammer_control.planner.energy_calibration import load_calibration
@@ -50,7 +57,8 @@ from hammer_control.planner.energy_model import EnergyModelParams
 from hammer_control.planner.planner_errors import RequestRefused
 from hammer_control.planner.learning import EnergyLearner, LiftOffsetLearner
 from hammer_control.planner.blow_sequencer import BlowProgram
-from hammer_control.planner.energy_policies import SingleBlow
+from hammer_control.planner.energy_policies import (ContinuousBlows, EnergyPolicy, ForgeToPass, PassSchedule,
+                                                    SingleBlow)
 from hammer_control.planner.program_events import ProgramEvent, StateSample
 from hammer_control.planner.settings import build_program, check_request, draw_out_spec, draw_out_values, planner_config
 
@@ -63,6 +71,35 @@ _COUNTERS = ("states", "states_refused", "strikes_accepted", "requests_refused",
              "jobs_started", "jobs_finished")
 
 Decoded = TypeVar("Decoded", covariant=True)
+
+# A strike that comes before the planner is ready (no state yet, or the controller's armed
+# status not seen yet: it lags the arm by a sample or two) waits this long (steady time),
+# then is refused with the reason (hammer_msgs_py.service_wait).
+STRIKE_WAIT_S = 2.0
+
+
+def job_outcome(message: str, stop_requested: bool) -> str:
+    """A job record's outcome from how the program or draw-out job ended: ``message`` is its
+    own account (blow_sequencer, draw_out_job, this node's _end_job), ``stop_requested``
+    whether the operator asked it to stop.  docs/RECORDS.md, "Jobs"."""
+    if message.startswith(("aborted", "no impact detected", "move not sent")):
+        return "aborted"
+    if stop_requested:
+        return "stopped"
+    if message.startswith(("next blow refused", "blow refused")):
+        return "refused"
+    return "completed"
+
+
+def job_program(policy: EnergyPolicy) -> tuple[str, float | None]:
+    """A program's name and target height (None without one) for its job record."""
+    if isinstance(policy, ForgeToPass):
+        return "forge_to_pass", policy.target_height_m
+    if isinstance(policy, PassSchedule):
+        return "pass_schedule", policy.passes[-1].target_height_m if policy.passes else None
+    if isinstance(policy, ContinuousBlows):
+        return "continuous", None
+    return "single", None  # the strike service's single blow, or the handle's
 
 
 class _FromBytes(Protocol[Decoded]):
@@ -122,6 +159,10 @@ class PlannerNode(Node):
         self._interlock_pub = self.create_publisher(Float64MultiArray, Topics.INTERLOCK,
                                                     topic_qos(Topics.INTERLOCK))
         self._held_pub = self.create_publisher(String, Topics.STRIKES_HELD, topic_qos(Topics.STRIKES_HELD))
+        # Job records (docs/RECORDS.md): a JobEvent when a program or job starts and when it ends.
+        self._jobs_pub = self.create_publisher(String, Topics.JOBS, topic_qos(Topics.JOBS))
+        self.open_job: JobEvent | None = None  # the started event of the program or job under way
+        self._job_stop_requested = False
         self._move_pub = self.create_publisher(JointTrajectory, Topics.MANIPULATOR_COMMAND,
                                                topic_qos(Topics.MANIPULATOR_COMMAND))
         self.create_subscription(Float64MultiArray, Topics.MANIPULATOR_READY, self._on_readiness,
@@ -130,8 +171,13 @@ class PlannerNode(Node):
                                  topic_qos(Topics.MANIPULATOR_STATE), raw=True)
         self._last_phase: str | None = None
         self._interlock_sent_s = -1e9
-        self.create_service(Trigger, Services.STRIKE, self._on_strike)
-        self.create_service(Trigger, Services.STOP, self._on_stop)
+        # Every request, with its caller, on /hammer/audit (hammer_msgs_py.audit_trail).
+        self.audit = AuditTrail(self, self.report)
+        strike = self.audit.serve(Trigger, Services.STRIKE, self._on_strike)
+        self.ready = ReadyWait(self)
+        self.ready.answer_when_ready(strike, self._strike_waits_for)
+        self.audit.serve(Trigger, Services.STOP, self._on_stop)
+        self.audit.watch_parameters()
         self.publish_diagnostics = attach_diagnostics(self, self._reports, self.values["diagnostics_period_s"])
 
     # ------------------------------------------------------------------ internals
@@ -149,6 +195,32 @@ class PlannerNode(Node):
         """A refused program, job or strike request: counted, worded "refused: <reason>"."""
         return self._refuse("requests_refused", f"refused: {reason}")
 
+    def _job_started(self, program: str, start_height_m: float, target_height_m: float | None) -> None:
+        """Open a job record: its id, the program and the parameters as they stand now."""
+        v = self.values
+        self._job_stop_requested = False
+        self.open_job = JobEvent(new_job_id(), JOB_STARTED, self._clock_s(), program, dict(v), v["part_id"],
+                                 v["steel"], start_height_m, target_height_m)
+        self._publish_job(self.open_job)
+
+    def _job_ended(self, message: str) -> None:
+        """Close the open job record (if any) with its outcome and ``message`` as the reason."""
+        job, self.open_job = self.open_job, None
+        if job is not None:
+            outcome = job_outcome(message, self._job_stop_requested)
+            self._publish_job(job.ended(self._clock_s(), outcome, message[:MAX_REASON_CHARS]))
+
+    def _publish_job(self, event: JobEvent) -> None:
+        try:
+            msg = event.to_msg()
+        except ContractError as err:
+            self._refuse("publish_errors", f"job event not published: {err}")
+            return
+        self._jobs_pub.publish(msg)
+
+    def _clock_s(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
     def _reports(self) -> list[DiagnosticReport]:
         r = self.report
         r.counters["parameters_refused"] = self.parameter_refusals["refused"]
@@ -162,6 +234,8 @@ class PlannerNode(Node):
         r.values["last_refusal"] = self.last_refusal
         r.values["last_outcome"] = self.last_outcome
         r.values["controller"] = self.controller.not_ready_reason() or "armed"
+        r.counters["strike_waits"] = self.ready.waits
+        r.counters["strike_waits_timed_out"] = self.ready.waits_timed_out
         r.values["other_reference_writers"] = self.other_writer_names
         r.values["energy_ratio"] = f"{self.energy_learner.ratio:.4f}"
         r.values["permit"] = self.permit.refusal(self.last_sample.time_s) or "fresh" if self.last_sample else "no state"
@@ -279,6 +353,7 @@ class PlannerNode(Node):
             self.last_outcome = program.message
             self.get_logger().info(f"program ended: {program.message}")
             self.program = None
+            self._job_ended(program.message)
             self.publish_diagnostics()
 
     # ------------------------------------------------------------------ draw_out and the interlock
@@ -383,6 +458,7 @@ class PlannerNode(Node):
                                "pass_profiles": job.job.pass_profiles}
         self.last_outcome = f"draw out: {message}"
         self.get_logger().info(self.last_outcome)
+        self._job_ended(message)
         now = self.last_sample.time_s if self.last_sample is not None else 0.0
         self._publish_interlock(now, force=True)
         self.publish_diagnostics()
@@ -413,6 +489,7 @@ class PlannerNode(Node):
                               settle_s=float(v["settle_s"]))
         self.job_result = {}
         self.report.count("jobs_started")
+        self._job_started("draw_out", spec.start_a_m, spec.target_a_m)
         self._job_action(self.job.start(self.last_sample.time_s))
         return True, "started draw_out"
 
@@ -458,8 +535,23 @@ class PlannerNode(Node):
             return False, self._refuse_request(refusal)
         self.program = program
         self.report.count("strikes_accepted")
+        if not from_job:  # a draw-out job's blows belong to the job's record
+            name, target_m = job_program(program.policy)
+            self._job_started(name, program.workpiece_height_m, target_m)
         self._handle(event)
         return True, f"started {self.values['program']}"
+
+    def _may_become_ready(self) -> bool:
+        """Not ready for a program for a reason that passes by itself (no state or no
+        controller status yet, the controller not seen armed yet): not an estop."""
+        return self._not_ready_reason() is not None and not self.controller.estop_latched
+
+    def _strike_waits_for(self, request: Trigger.Request) -> ReadyFuture | None:
+        """A strike before the planner is ready waits (at most STRIKE_WAIT_S); the callback
+        then starts it or refuses it with the reason."""
+        if not self._may_become_ready():
+            return None
+        return self.ready.until(lambda: not self._may_become_ready(), STRIKE_WAIT_S)
 
     def _on_strike(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         try:
@@ -491,6 +583,7 @@ class PlannerNode(Node):
 
     def _on_stop(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         self.report.count("stops")
+        self._job_stop_requested = True  # the open job's record ends "stopped"
         if self.job is not None:
             program = self.program
             self._end_job("stopped")

@@ -109,8 +109,26 @@ def valid_example(adapter, msg_type, rng: random.Random, now_s: float):
         return _labelled_example(adapter, rng, now_s).to_msg()
     make = EXAMPLES.get(adapter)
     if make is None:
-        return msg_type()
+        return _service_event_example(msg_type, rng) if _is_service_event(msg_type) else msg_type()
     return make(rng, now_s).to_msg()
+
+
+def _is_service_event(msg_type) -> bool:
+    return msg_type.__name__.endswith("_Event") and "info" in msg_type.get_fields_and_field_types()
+
+
+def _service_event_example(msg_type, rng: random.Random):
+    """A service's introspection event as rcl makes one at the server: the request as it
+    arrives, or the answer as it goes out (a forged one, as any process can publish)."""
+    event = msg_type()
+    answer = rng.random() < 0.5
+    event.info.event_type = 2 if answer else 1  # service_msgs' RESPONSE_SENT, REQUEST_RECEIVED
+    event.info.sequence_number = rng.randrange(1, 1000)
+    event.info.client_gid = [rng.randrange(256) for _ in range(16)]
+    part = "response" if answer else "request"
+    getattr(event, part).append(_message_class(msg_type.get_fields_and_field_types()[part]
+                                               .split("<")[1].split(",")[0].rstrip(">"))())
+    return event
 
 
 # ------------------------------------------------------------------ generic mutation
@@ -146,10 +164,15 @@ def _scalar(rng, type_name: str, current=None):
     return None
 
 
+SERVICE_PART_SUFFIXES = ("_Request", "_Response", "_Event")  # rosidl's names for a service's messages
+
+
 def _message_class(type_name: str):
-    """The class of a nested message type as rosidl names it (``pkg/Type``)."""
+    """The class of a nested message type as rosidl names it (``pkg/Type``, or
+    ``pkg/srv/Type_Request`` and its like inside a service's introspection event)."""
     package, name = type_name.split("/")[0], type_name.split("/")[-1]
-    return getattr(importlib.import_module(f"{package}.msg"), name)
+    kind = "srv" if name.endswith(SERVICE_PART_SUFFIXES) else "msg"
+    return getattr(importlib.import_module(f"{package}.{kind}"), name)
 
 
 def _new_element(rng, element_type: str, like):

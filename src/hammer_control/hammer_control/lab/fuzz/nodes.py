@@ -22,6 +22,7 @@ from hammer_msgs_py import contract
 from hammer_msgs_py.names import Nodes, Topics
 from hammer_msgs_py.parameters import NODE_PARAMETERS
 from hammer_msgs_py.runtime import close_node
+from hammer_msgs_py.service_wait import answer_now
 from hammer_msgs_py.timeconv import s_to_stamp
 from hammer_msgs_py.wire import serialize
 from hammer_plant.manipulator_node import ManipulatorSimNode
@@ -205,7 +206,9 @@ class NodeHarness:
 
             def apply() -> str:
                 self.advance(name)
-                response = srv.callback(request, srv.srv_type.Response())
+                # A request that would wait (for a fresh state, say) is answered as its wait
+                # running out would answer it: the fuzzer's time does not pass on its own.
+                response = answer_now(srv.callback(request, srv.srv_type.Response()))
                 if response.success or query:
                     return ACCEPTED
                 if not response.message.strip():

@@ -37,7 +37,6 @@ if TYPE_CHECKING:  # annotations only: the module loads without ROS
     from rclpy.context import Context
     from rclpy.executors import Executor
     from rclpy.node import Node
-    from rclpy.timer import Timer
 
 NodeT = TypeVar("NodeT", bound="Node")
 
@@ -807,19 +806,19 @@ def publish_first_reports(nodes: Iterable[Node]) -> None:
 
 
 def _report_to_new_readers(node: Node, publish_now: Callable[[], None], pub: Any, clock: "Clock") -> None:
-    seen = [pub.get_subscription_count()]
+    seen = pub.get_subscription_count()
     until_ns = clock.now().nanoseconds + int(FIRST_REPORT_WATCH_S * 1e9)
-    timer: list[Timer] = []
 
     def look() -> None:
+        nonlocal seen
         readers = pub.get_subscription_count()
-        if readers > seen[0]:
+        if readers > seen:
             publish_now()
-        seen[0] = readers
+        seen = readers
         if clock.now().nanoseconds >= until_ns:
-            node.destroy_timer(timer[0])
+            node.destroy_timer(timer)
 
-    timer.append(node.create_timer(FIRST_REPORT_POLL_S, look, clock=clock))
+    timer = node.create_timer(FIRST_REPORT_POLL_S, look, clock=clock)
 
 
 def destroyed_if_init_fails(cls: type[NodeT]) -> type[NodeT]:

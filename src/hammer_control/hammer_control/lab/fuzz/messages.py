@@ -10,6 +10,8 @@ import dataclasses
 import importlib
 import random
 
+from service_msgs.msg import ServiceEventInfo
+
 from hammer_msgs_py import labelled, names
 from hammer_msgs_py.adapters import (BarProfile, HammerState, JoyInput, ManipulatorMove, ManipulatorState,
                                      ReferenceTrajectory, ValveCommand, _Labelled)
@@ -122,12 +124,11 @@ def _service_event_example(msg_type, rng: random.Random):
     arrives, or the answer as it goes out (a forged one, as any process can publish)."""
     event = msg_type()
     answer = rng.random() < 0.5
-    event.info.event_type = 2 if answer else 1  # service_msgs' RESPONSE_SENT, REQUEST_RECEIVED
+    event.info.event_type = ServiceEventInfo.RESPONSE_SENT if answer else ServiceEventInfo.REQUEST_RECEIVED
     event.info.sequence_number = rng.randrange(1, 1000)
     event.info.client_gid = [rng.randrange(256) for _ in range(16)]
     part = "response" if answer else "request"
-    getattr(event, part).append(_message_class(msg_type.get_fields_and_field_types()[part]
-                                               .split("<")[1].split(",")[0].rstrip(">"))())
+    getattr(event, part).append(_message_class(_element_type(msg_type.get_fields_and_field_types()[part]))())
     return event
 
 
